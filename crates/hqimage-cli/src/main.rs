@@ -1,0 +1,42 @@
+//! `hqimage`: the command-line program of the hqimage workspace.
+//!
+//! Subcommands follow the command-line contract of DESIGN.md. With `--json` a command
+//! prints one JSON object on stdout and nothing else there; messages and progress go to
+//! stderr. Exit status: 0 success, 1 processing failure, 2 bad usage or unreadable input.
+
+mod degrade;
+mod error;
+mod output;
+mod register_cmd;
+
+use clap::{Parser, Subcommand};
+
+use crate::error::CliError;
+
+/// High-quality image reconstruction: sub-pixel registration, super-resolution and more.
+#[derive(Debug, Parser)]
+#[command(name = "hqimage", version, about, long_about = None)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// Apply the forward imaging model (warp, blur, decimation, illumination, noise, JPEG) to an image.
+    Degrade(degrade::DegradeArgs),
+    /// Register two images: print H with x_mov = H x_ref.
+    Register(register_cmd::RegisterArgs),
+}
+
+fn main() {
+    let cli = Cli::parse();
+    let result: Result<(), CliError> = match &cli.command {
+        Command::Degrade(a) => degrade::run(a),
+        Command::Register(a) => register_cmd::run(a),
+    };
+    if let Err(e) = result {
+        eprintln!("hqimage: {e}");
+        std::process::exit(e.exit_code());
+    }
+}

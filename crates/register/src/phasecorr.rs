@@ -1,0 +1,247 @@
+//! Sub-pixel phase correlation (translation only; thesis section 3.3, [103, 104]).
+//!
+//! Both images are mean-removed and apodised by a separable Hann window, the
+//! normalised cross-power spectrum `C = M R* / |M R*|` (optionally low-pass weighted
+//! by a Gaussian against noise) is inverted, and the integer peak is refined with the
+//! upsampled matrix DFT of Guizar-Sicairos et al. (2008) in two passes, to
+//! `1 / upsample` pixel. Under `moving(x + t) = reference(x)` the peak sits at `t`.
+//!
+//! The window biases the estimate slightly towards zero; [`register_translation`]
+//! removes that bias by re-estimating on the moving image warped by the current
+//! estimate.
+
+use imaging::geometry::Transform;
+use imaging::warp::{WarpOptions, warp};
+use ndarray::{Array2, ArrayView2};
+use num_complex::Complex64;
+
+use crate::error::{Error, Result};
+use crate::fft2::{Fft2, signed_bin};
+
+/// Parameters of sub-pixel phase correlation.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PhaseCorrConfig {
+    /// Final sub-pixel resolution: the peak is located to `1 / upsample` pixel
+    /// (default 100).
+    pub upsample: usize,
+    /// Standard deviation of the Gaussian weight on the cross-power spectrum, as a
+    /// fraction of the Nyquist frequency (default 0.5); `0` disables the weighting.
+    /// Lower values resist noise better.
+    pub lowpass: f64,
+    /// Re-estimation passes on the moving image warped by the current estimate
+    /// (default 2), removing the window bias.
+    pub refinements: usize,
+    /// A correlation peak below this height (pure phase correlation peaks at 1 for
+    /// identical content) is reported as a failure (default 0.03).
+    pub min_peak: f64,
+}
+
+impl Default for PhaseCorrConfig {
+    fn default() -> Self {
+        Self {
+            upsample: 100,
+            lowpass: 0.5,
+            refinements: 2,
+            min_peak: 0.03,
+        }
+    }
+}
+
+impl PhaseCorrConfig {
+    /// Checks the parameters.
+    pub fn validate(&self) -> Result<()> {
+        if self.upsample == 0 {
+            return Err(Error::InvalidParameter {
+                name: "phasecorr.upsample",
+                value: 0.0,
+                reason: "must be >= 1",
+            });
+        }
+        if !(self.lowpass.is_finite() && self.lowpass >= 0.0) {
+            return Err(Error::InvalidParameter {
+                name: "phasecorr.lowpass",
+                value: self.lowpass,
+                reason: "must be finite and >= 0",
+            });
+        }
+        if !(self.min_peak.is_finite() && (0.0..1.0).contains(&self.min_peak)) {
+            return Err(Error::InvalidParameter {
+                name: "phasecorr.min_peak",
+                value: self.min_peak,
+                reason: "must be in [0, 1)",
+            });
+        }
+        Ok(())
+    }
+}
+
+/// A translation found by phase correlation.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PeakEstimate {
+    /// The shift `(tx, ty)` in pixels: `moving(x + t) = reference(x)`.
+    pub shift: (f64, f64),
+    /// Height of the correlation peak (1 = perfect match).
+    pub peak: f64,
+}
+
+/// The separable Hann window of `n` samples.
+fn hann(n: usize) -> Vec<f64> {
+    if n < 2 {
+        return vec![1.0; n];
+    }
+    (0..n)
+        .map(|i| 0.5 - 0.5 * (2.0 * std::f64::consts::PI * i as f64 / (n - 1) as f64).cos())
+        .collect()
+}
+
+/// Mean-removed, Hann-windowed copy of `img` as complex numbers.
+pub(crate) fn windowed(img: ArrayView2<'_, f32>) -> Array2<Complex64> {
+    let (h, w) = img.dim();
+    let mean = img.iter().map(|&v| v as f64).sum::<f64>() / (h * w).max(1) as f64;
+    let (wy, wx) = (hann(h), hann(w));
+    Array2::from_shape_fn((h, w), |(y, x)| {
+        Complex64::new((img[[y, x]] as f64 - mean) * wy[y] * wx[x], 0.0)
+    })
+}
+
+/// The normalised cross-power spectrum `M R* / |M R*|`, Gaussian-weighted.
+pub(crate) fn cross_power(
+    fr: &Array2<Complex64>,
+    fm: &Array2<Complex64>,
+    lowpass: f64,
+) -> Array2<Complex64> {
+    let (h, w) = fr.dim();
+    // Relative magnitude below which a frequency is treated as absent.
+    const MAG_FLOOR: f64 = 1e-12;
+    let max_mag = fr
+        .iter()
+        .zip(fm.iter())
+        .map(|(a, b)| (a * b.conj()).norm())
+        .fold(0.0, f64::max);
+    let floor = MAG_FLOOR * max_mag.max(f64::MIN_POSITIVE);
+    Array2::from_shape_fn((h, w), |(y, x)| {
+        let c = fm[[y, x]] * fr[[y, x]].conj();
+        let n = c.norm();
+        if n <= floor {
+            return Complex64::new(0.0, 0.0);
+        }
+        let g = if lowpass > 0.0 {
+            // frequencies as fractions of Nyquist
+            let fy = signed_bin(y, h) / (0.5 * h as f64);
+            let fx = signed_bin(x, w) / (0.5 * w as f64);
+            (-(fx * fx + fy * fy) / (2.0 * lowpass * lowpass)).exp()
+        } else {
+            1.0
+        };
+        c * (g / n)
+    })
+}
+
+/// Locates the correlation peak of a cross-power spectrum `c` to sub-pixel precision.
+pub(crate) fn locate_peak(c: &Array2<Complex64>, upsample: usize, fft: &Fft2) -> PeakEstimate {
+    let (h, w) = c.dim();
+    let mut corr = c.clone();
+    fft.inverse(&mut corr);
+    let norm: f64 = c.iter().map(|v| v.norm()).sum::<f64>().max(f64::MIN_POSITIVE);
+    let (mut best, mut at) = (f64::MIN, (0usize, 0usize));
+    for ((y, x), v) in corr.indexed_iter() {
+        if v.re > best {
+            best = v.re;
+            at = (y, x);
+        }
+    }
+    let mut sy = signed_bin(at.0, h);
+    let mut sx = signed_bin(at.1, w);
+    let mut peak = best * (h * w) as f64 / norm;
+    // Two refinement passes: 1/10 px over ±1.5 px, then 1/upsample over ±1.5/10 px.
+    const COARSE_UP: f64 = 10.0;
+    const HALF_WINDOW: f64 = 1.5;
+    let passes: &[(f64, f64)] = if upsample as f64 <= COARSE_UP {
+        &[(HALF_WINDOW, upsample as f64)]
+    } else {
+        &[(HALF_WINDOW, COARSE_UP), (HALF_WINDOW / COARSE_UP, upsample as f64)]
+    };
+    for &(half, up) in passes {
+        let n = (2.0 * half * up).round() as usize + 1;
+        let offs: Vec<f64> = (0..n).map(|k| (k as f64 - (n - 1) as f64 * 0.5) / up).collect();
+        let xs: Vec<f64> = offs.iter().map(|o| sx + o).collect();
+        let ys: Vec<f64> = offs.iter().map(|o| sy + o).collect();
+        let surf = dft_at(c, &ys, &xs);
+        let (mut b, mut bi) = (f64::MIN, (0, 0));
+        for ((j, k), v) in surf.indexed_iter() {
+            if *v > b {
+                b = *v;
+                bi = (j, k);
+            }
+        }
+        sy = ys[bi.0];
+        sx = xs[bi.1];
+        peak = b / norm;
+    }
+    PeakEstimate {
+        shift: (sx, sy),
+        peak,
+    }
+}
+
+/// Real part of the inverse DFT of `c` evaluated at the points `ys x xs` (matrix DFT).
+fn dft_at(c: &Array2<Complex64>, ys: &[f64], xs: &[f64]) -> Array2<f64> {
+    let (h, w) = c.dim();
+    let tau = 2.0 * std::f64::consts::PI;
+    let ex = Array2::from_shape_fn((w, xs.len()), |(u, k)| {
+        Complex64::from_polar(1.0, tau * signed_bin(u, w) * xs[k] / w as f64)
+    });
+    let ey = Array2::from_shape_fn((ys.len(), h), |(j, v)| {
+        Complex64::from_polar(1.0, tau * signed_bin(v, h) * ys[j] / h as f64)
+    });
+    let t = c.dot(&ex);
+    ey.dot(&t).mapv(|v| v.re)
+}
+
+/// One phase correlation of `reference` and `moving` (same size, validated).
+pub fn phase_correlate(
+    reference: ArrayView2<'_, f32>,
+    moving: ArrayView2<'_, f32>,
+    cfg: &PhaseCorrConfig,
+) -> Result<PeakEstimate> {
+    let dim = reference.dim();
+    let fft = Fft2::new(dim);
+    let mut fr = windowed(reference);
+    let mut fm = windowed(moving);
+    fft.forward(&mut fr);
+    fft.forward(&mut fm);
+    let c = cross_power(&fr, &fm, cfg.lowpass);
+    Ok(locate_peak(&c, cfg.upsample, &fft))
+}
+
+/// Translation registration: phase correlation, then `cfg.refinements` re-estimations
+/// on the warped moving image. Returns the translation and the final peak height.
+pub fn register_translation(
+    reference: ArrayView2<'_, f32>,
+    moving: ArrayView2<'_, f32>,
+    cfg: &PhaseCorrConfig,
+) -> Result<(Transform, f64)> {
+    cfg.validate()?;
+    let first = phase_correlate(reference, moving, cfg)?;
+    if first.peak < cfg.min_peak {
+        return Err(Error::NotConverged {
+            method: "phasecorr",
+            detail: format!(
+                "correlation peak {:.4} below {:.4}: the images do not overlap or lack texture",
+                first.peak, cfg.min_peak
+            ),
+        });
+    }
+    let (mut tx, mut ty) = first.shift;
+    let mut peak = first.peak;
+    let opts = WarpOptions::default();
+    for _ in 0..cfg.refinements {
+        let t = Transform::translation(tx, ty);
+        let w = warp(moving, &t, reference.dim(), &opts)?;
+        let r = phase_correlate(reference, w.image.view(), cfg)?;
+        tx += r.shift.0;
+        ty += r.shift.1;
+        peak = r.peak;
+    }
+    Ok((Transform::translation(tx, ty), peak))
+}

@@ -1,0 +1,69 @@
+//! The baselines (phase correlation, FMT, GD, RANSAC) on synthetic pairs with known
+//! transforms.
+
+mod common;
+
+use common::*;
+use imaging::geometry::{Model, Transform};
+use register::{Config, Method, register};
+
+const DIM: (usize, usize) = (128, 128);
+
+fn run(method: Method, model: Model, truth: &Transform, seed: u64) -> f64 {
+    let (r, m) = pair(DIM, truth, seed);
+    let cfg = Config::new(method, model);
+    let reg = register(r.view(), m.view(), &cfg).unwrap();
+    assert_eq!(reg.transform.model(), model);
+    eps_ms(&reg.transform, truth, DIM)
+}
+
+#[test]
+fn phase_correlation_finds_subpixel_translation() {
+    let t = Transform::translation(3.37, -5.81);
+    let e = run(Method::PhaseCorr, Model::Translation, &t, 1);
+    assert!(e < 0.05, "eps_ms {e}");
+}
+
+#[test]
+fn fourier_mellin_finds_similarity() {
+    let t = Transform::similarity(1.05, 4f64.to_radians(), 0.0, 0.0)
+        .about_point(63.5, 63.5)
+        .compose(&Transform::translation(2.3, -1.6))
+        .generalised_to(Model::Similarity);
+    let e = run(Method::Fmt, Model::Similarity, &t, 2);
+    assert!(e < 0.5, "eps_ms {e}");
+}
+
+#[test]
+fn gd_finds_every_model() {
+    let cases = [
+        (Model::Translation, Transform::translation(4.2, -2.7)),
+        (Model::Similarity, affine_about_centre(DIM, 3.0, 1.03, 0.0, 2.0, 1.5).generalised_to(Model::Similarity)),
+        (Model::Affine, affine_about_centre(DIM, -4.0, 0.97, 0.03, -3.0, 2.5)),
+        (
+            Model::Projective,
+            Transform::from_matrix([[1.01, 0.02, 2.0], [-0.015, 0.99, -1.5], [1e-4, -8e-5, 1.0]]).unwrap(),
+        ),
+    ];
+    for (k, (model, t)) in cases.iter().enumerate() {
+        let e = run(Method::Gd, *model, t, 10 + k as u64);
+        assert!(e < 0.02, "{model:?}: eps_ms {e}");
+    }
+}
+
+#[test]
+fn ransac_finds_every_model() {
+    let cases = [
+        (Model::Translation, Transform::translation(4.2, -2.7)),
+        (Model::Similarity, affine_about_centre(DIM, 3.0, 1.03, 0.0, 2.0, 1.5).generalised_to(Model::Similarity)),
+        (Model::Affine, affine_about_centre(DIM, -4.0, 0.97, 0.03, -3.0, 2.5)),
+        (
+            Model::Projective,
+            Transform::from_matrix([[1.01, 0.02, 2.0], [-0.015, 0.99, -1.5], [1e-4, -8e-5, 1.0]]).unwrap(),
+        ),
+    ];
+    for (k, (model, t)) in cases.iter().enumerate() {
+        let e = run(Method::Ransac, *model, t, 20 + k as u64);
+        assert!(e < 0.3, "{model:?}: eps_ms {e}");
+    }
+}

@@ -1,0 +1,113 @@
+//! Local-phase registration (Algorithm 1) on synthetic pairs with known transforms.
+
+mod common;
+
+use common::*;
+use imaging::geometry::{Model, Transform};
+use register::local_phase::{FrequencyMode, Init};
+use register::{Config, Error, Method, register};
+
+const DIM: (usize, usize) = (128, 128);
+
+fn cases() -> Vec<(Model, Transform)> {
+    vec![
+        (Model::Translation, Transform::translation(3.3, -4.6)),
+        (
+            Model::Similarity,
+            affine_about_centre(DIM, 4.0, 1.04, 0.0, 2.5, 1.5).generalised_to(Model::Similarity),
+        ),
+        (Model::Affine, affine_about_centre(DIM, -3.0, 0.96, 0.04, -2.0, 3.0)),
+        (
+            Model::Projective,
+            Transform::from_matrix([[1.01, 0.02, 2.0], [-0.015, 0.99, -1.5], [1.2e-4, -8e-5, 1.0]])
+                .unwrap(),
+        ),
+    ]
+}
+
+#[test]
+fn recovers_every_model_without_noise() {
+    for (k, (model, truth)) in cases().into_iter().enumerate() {
+        let (r, m) = pair(DIM, &truth, 40 + k as u64);
+        let reg = register(r.view(), m.view(), &Config::new(Method::Phase, model)).unwrap();
+        let e = eps_ms(&reg.transform, &truth, DIM);
+        assert!(reg.converged && e < 0.01, "{model:?}: eps_ms {e}");
+        assert_eq!(reg.transform.model(), model);
+        assert!(reg.pixels_used > 1000);
+    }
+}
+
+#[test]
+fn accurate_under_white_noise() {
+    let truth = affine_about_centre(DIM, 2.0, 1.02, -0.02, 1.5, -2.5);
+    let (r, m) = pair(DIM, &truth, 7);
+    let (r, m) = (add_noise(&r, 4.0, 1), add_noise(&m, 4.0, 2));
+    let reg = register(r.view(), m.view(), &Config::new(Method::Phase, Model::Affine)).unwrap();
+    let e = eps_ms(&reg.transform, &truth, DIM);
+    assert!(e < 0.06, "eps_ms {e}");
+}
+
+#[test]
+fn arbitrary_frequency_pairs_mode() {
+    let truth = affine_about_centre(DIM, -2.0, 1.01, 0.02, 2.0, 1.0);
+    let (r, m) = pair(DIM, &truth, 8);
+    let mut cfg = Config::new(Method::Phase, Model::Affine);
+    cfg.phase.mode = FrequencyMode::Arbitrary;
+    let reg = register(r.view(), m.view(), &cfg).unwrap();
+    let e = eps_ms(&reg.transform, &truth, DIM);
+    assert!(e < 0.02, "eps_ms {e}");
+}
+
+#[test]
+fn smooth_gain_field_leaves_the_estimate_unchanged() {
+    let dim = (160, 160);
+    let truth = affine_about_centre(dim, 3.0, 0.98, 0.02, -2.0, 2.0);
+    let (r, m) = pair(dim, &truth, 9);
+    // radial fall-off from a point near a corner down to 25 % at the far corner
+    let gain = imaging::illumination::radial_falloff(dim, (30.0, 40.0), 0.25).unwrap();
+    let lit = imaging::illumination::apply_gain(m.view(), gain.view()).unwrap();
+    let cfg = Config::new(Method::Phase, Model::Affine);
+    let plain = register(r.view(), m.view(), &cfg).unwrap();
+    let shaded = register(r.view(), lit.view(), &cfg).unwrap();
+    let between = eps_ms(&plain.transform, &shaded.transform, dim);
+    assert!(between < 0.02, "gain moved the estimate by {between} px");
+    assert!(eps_ms(&shaded.transform, &truth, dim) < 0.03);
+    // the intensity baseline is not invariant: its estimate moves far more
+    let gd = Config::new(Method::Gd, Model::Affine);
+    let g0 = register(r.view(), m.view(), &gd).unwrap();
+    if let Ok(g1) = register(r.view(), lit.view(), &gd) {
+        assert!(eps_ms(&g0.transform, &g1.transform, dim) > between);
+    }
+}
+
+#[test]
+fn large_displacement_converges_through_the_pyramid() {
+    let dim = (192, 192);
+    // about 10 % of the image size
+    let truth = affine_about_centre(dim, 2.0, 1.0, 0.0, 17.0, -12.0);
+    let (r, m) = pair(dim, &truth, 11);
+    for init in [Init::PhaseCorrelation, Init::FourierMellin] {
+        let mut cfg = Config::new(Method::Phase, Model::Affine);
+        cfg.phase.init = init;
+        let reg = register(r.view(), m.view(), &cfg).unwrap();
+        let e = eps_ms(&reg.transform, &truth, dim);
+        assert!(e < 0.02, "{init:?}: eps_ms {e}");
+    }
+}
+
+#[test]
+fn periodic_texture_is_refused_as_ambiguous() {
+    let img = imaging::image::Image::from_shape_fn(DIM, |(y, x)| {
+        128.0 + 60.0 * (0.9 * x as f32 + 0.3 * y as f32).sin() + 40.0 * (0.8 * y as f32).cos()
+    });
+    let shifted = imaging::warp::warp(
+        img.view(),
+        &Transform::translation(-2.0, 1.0),
+        DIM,
+        &imaging::warp::WarpOptions::default(),
+    )
+    .unwrap()
+    .image;
+    let r = register(img.view(), shifted.view(), &Config::new(Method::Phase, Model::Translation));
+    assert!(matches!(r, Err(Error::AmbiguousTexture { .. })), "{r:?}");
+}

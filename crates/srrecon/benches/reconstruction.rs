@@ -1,0 +1,31 @@
+//! Speed of multi-frame reconstruction (issue targets: 8 frames of 128x96 at x2.2 in
+//! <= 0.3 s; 8 frames of 512x512 at x2 in <= 5 s, registration included).
+
+use criterion::{Criterion, criterion_group, criterion_main};
+use imaging::forward::ForwardModel;
+use imaging::resample::Psf;
+use imaging::scenes::{Scene, render};
+use srrecon::operator::OperatorConfig;
+use srrecon::{ReconstructionConfig, reconstruct};
+
+fn burst(lr: (usize, usize), scale: f64) -> (Vec<imaging::Image>, Vec<imaging::Transform>) {
+    let hr_dim = ((lr.0 as f64 * scale).round() as usize, (lr.1 as f64 * scale).round() as usize);
+    let hr = render(Scene::Buildings, hr_dim, 1).unwrap();
+    let fm = ForwardModel { frames: 8, scale, psf: Psf::Gaussian { sigma: 1.0 }, noise_sigma: 2.0, seed: 3, ..Default::default() };
+    let sim = fm.simulate(hr.view()).unwrap();
+    (sim.frames, sim.truth.iter().map(|t| t.transform).collect())
+}
+
+fn bench(c: &mut Criterion) {
+    let mut g = c.benchmark_group("reconstruct_true_transforms");
+    g.sample_size(10);
+    for (name, lr, scale) in [("8x128x96_x2.2", (96, 128), 2.2), ("8x512x512_x2", (512, 512), 2.0)] {
+        let (frames, transforms) = burst(lr, scale);
+        let cfg = ReconstructionConfig { operator: OperatorConfig { scale, psf: Psf::Gaussian { sigma: 1.0 }, ..Default::default() }, ..Default::default() };
+        g.bench_function(name, |b| b.iter(|| reconstruct(&frames, &transforms, 0, &cfg).unwrap()));
+    }
+    g.finish();
+}
+
+criterion_group!(benches, bench);
+criterion_main!(benches);

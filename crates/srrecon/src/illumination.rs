@@ -1,0 +1,198 @@
+//! Per-frame illumination compensation: the diagonal `L_k` of eq 2.32 estimated as a
+//! smooth gain field of frame `k` relative to the reference.
+//!
+//! With the reference warped into frame `k` (`r(u) = y_ref(H_k⁻¹ u)`) and both images
+//! smoothed to suppress noise and residual misregistration, the gain is the
+//! polynomial `g(u) = Σ_j c_j φ_j(u)` of total degree `d` in normalised coordinates
+//! that minimises `Σ_u (y_k(u) - g(u) r(u))²` over pixels seen by both frames — a
+//! small linear least-squares problem (6 unknowns for `d = 2`). Frames lit
+//! differently then enter the reconstruction as `y_k ≈ g_k ⊙ H_k x`, so they do not
+//! leave blotches in the HR image; `x` keeps the reference's lighting.
+
+use imaging::Image;
+use imaging::geometry::Transform;
+use imaging::warp::{Border, Interpolation, WarpOptions, warp};
+use ndarray::ArrayView2;
+
+use crate::error::{Error, Result};
+use crate::frames::check_image;
+use crate::psf::{Kernel, Psf, blur};
+
+/// Warped reference values below this (grey levels) carry too little signal for a
+/// ratio and are left out of the fit.
+const MIN_SIGNAL: f32 = 1.0;
+
+/// Parameters of [`estimate_gain`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct IlluminationConfig {
+    /// Total degree of the gain polynomial (0 = one global gain). Default 2.
+    pub degree: usize,
+    /// Standard deviation (LR pixels) of the Gaussian smoothing applied to both
+    /// images before fitting. Default 2.
+    pub smoothing: f64,
+    /// The fitted field is clamped to `[min_gain, 1 / min_gain]`. Default 0.05.
+    pub min_gain: f64,
+}
+
+impl Default for IlluminationConfig {
+    fn default() -> Self {
+        Self {
+            degree: 2,
+            smoothing: 2.0,
+            min_gain: 0.05,
+        }
+    }
+}
+
+/// The monomials `ξ^a η^b`, `a + b <= degree`, at normalised coordinates in [-1, 1].
+fn basis(xi: f64, eta: f64, degree: usize, out: &mut Vec<f64>) {
+    out.clear();
+    for total in 0..=degree {
+        for b in 0..=total {
+            out.push(xi.powi((total - b) as i32) * eta.powi(b as i32));
+        }
+    }
+}
+
+/// Solves the symmetric system `a x = b` (n x n, row-major) by Gaussian elimination
+/// with partial pivoting; `None` if singular.
+fn solve(mut a: Vec<f64>, mut b: Vec<f64>) -> Option<Vec<f64>> {
+    let n = b.len();
+    let scale = a.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+    for col in 0..n {
+        let piv = (col..n).max_by(|&i, &j| a[i * n + col].abs().total_cmp(&a[j * n + col].abs()))?;
+        if a[piv * n + col].abs() <= 1e-12 * scale {
+            return None;
+        }
+        if piv != col {
+            for k in 0..n {
+                a.swap(piv * n + k, col * n + k);
+            }
+            b.swap(piv, col);
+        }
+        for row in col + 1..n {
+            let f = a[row * n + col] / a[col * n + col];
+            for k in col..n {
+                a[row * n + k] -= f * a[col * n + k];
+            }
+            b[row] -= f * b[col];
+        }
+    }
+    let mut x = vec![0.0; n];
+    for row in (0..n).rev() {
+        let s: f64 = (row + 1..n).map(|k| a[row * n + k] * x[k]).sum();
+        x[row] = (b[row] - s) / a[row * n + row];
+    }
+    Some(x)
+}
+
+/// Estimates the gain field of `frame` relative to `reference` (`x_frame = H x_ref`):
+/// an image of the frame's size with `frame ≈ gain ⊙ reference(H⁻¹ ·)`.
+pub fn estimate_gain(
+    reference: ArrayView2<'_, f32>,
+    frame: ArrayView2<'_, f32>,
+    transform: &Transform,
+    config: &IlluminationConfig,
+) -> Result<Image> {
+    check_image(reference, "reference frame", 0)?;
+    check_image(frame, "frame", 0)?;
+    if !(config.min_gain.is_finite() && config.min_gain > 0.0 && config.min_gain < 1.0) {
+        return Err(Error::InvalidParameter {
+            name: "min_gain",
+            value: config.min_gain,
+            reason: "must be in (0, 1)",
+        });
+    }
+    let inv = transform.inverse().map_err(|_| Error::DegenerateTransform {
+        frame: 0,
+        reason: "singular matrix",
+    })?;
+    let opts = WarpOptions {
+        interpolation: Interpolation::Bicubic,
+        border: Border::Replicate,
+        mask: true,
+    };
+    let warped = warp(reference, &inv, frame.dim(), &opts)?;
+    let kernel = Kernel::new(&Psf::Gaussian { sigma: config.smoothing })?;
+    let r = blur(warped.image.view(), &kernel);
+    let f = blur(frame, &kernel);
+    let (h, w) = frame.dim();
+    let norm = |i: usize, n: usize| if n > 1 { 2.0 * i as f64 / (n - 1) as f64 - 1.0 } else { 0.0 };
+    let mut phi = Vec::new();
+    basis(0.0, 0.0, config.degree, &mut phi);
+    let n = phi.len();
+    let (mut ata, mut atb) = (vec![0.0f64; n * n], vec![0.0f64; n]);
+    let mut used = 0usize;
+    for y in 0..h {
+        for x in 0..w {
+            let inside = warped.mask.as_ref().is_none_or(|m| m[[y, x]]);
+            let rv = r[[y, x]];
+            if !inside || rv < MIN_SIGNAL {
+                continue;
+            }
+            basis(norm(x, w), norm(y, h), config.degree, &mut phi);
+            let (rv, fv) = (rv as f64, f[[y, x]] as f64);
+            for i in 0..n {
+                let ai = rv * phi[i];
+                atb[i] += ai * fv;
+                for j in 0..n {
+                    ata[i * n + j] += ai * rv * phi[j];
+                }
+            }
+            used += 1;
+        }
+    }
+    if used < n {
+        return Err(Error::InvalidParameter {
+            name: "illumination overlap (pixels)",
+            value: used as f64,
+            reason: "too few overlapping, non-dark pixels to fit the gain polynomial",
+        });
+    }
+    let c = solve(ata, atb).ok_or(Error::InvalidParameter {
+        name: "illumination degree",
+        value: config.degree as f64,
+        reason: "the gain fit is singular (too little overlap or texture)",
+    })?;
+    let (lo, hi) = (config.min_gain as f32, (1.0 / config.min_gain) as f32);
+    let mut phi = Vec::with_capacity(n);
+    Ok(Image::from_shape_fn((h, w), |(y, x)| {
+        basis(norm(x, w), norm(y, h), config.degree, &mut phi);
+        let g: f64 = phi.iter().zip(&c).map(|(p, c)| p * c).sum();
+        (g as f32).clamp(lo, hi)
+    }))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn recovers_a_smooth_gain_under_motion() {
+        let (h, w) = (64, 80);
+        let scene = |x: f64, y: f64| 120.0 + 50.0 * (0.3 * x).sin() * (0.23 * y).cos() + 0.3 * x;
+        let reference = Image::from_shape_fn((h, w), |(y, x)| scene(x as f64, y as f64) as f32);
+        let t = Transform::translation(1.5, -0.75);
+        let inv = t.inverse().unwrap();
+        let gain = |x: f64, y: f64| 1.0 - 0.3 * ((x - 20.0).powi(2) + (y - 10.0).powi(2)) / 8000.0;
+        let frame = Image::from_shape_fn((h, w), |(y, x)| {
+            let (u, v) = inv.apply(x as f64, y as f64).unwrap();
+            (gain(x as f64, y as f64) * scene(u, v)) as f32
+        });
+        let g = estimate_gain(reference.view(), frame.view(), &t, &IlluminationConfig::default()).unwrap();
+        let mut worst = 0.0f64;
+        for y in 4..h - 4 {
+            for x in 4..w - 4 {
+                worst = worst.max((g[[y, x]] as f64 - gain(x as f64, y as f64)).abs());
+            }
+        }
+        assert!(worst < 0.02, "worst gain error {worst}");
+    }
+
+    #[test]
+    fn small_system_solver() {
+        let x = solve(vec![4.0, 1.0, 1.0, 3.0], vec![1.0, 2.0]).unwrap();
+        assert!((4.0 * x[0] + x[1] - 1.0).abs() < 1e-12 && (x[0] + 3.0 * x[1] - 2.0).abs() < 1e-12);
+        assert!(solve(vec![1.0, 2.0, 2.0, 4.0], vec![1.0, 1.0]).is_none());
+    }
+}

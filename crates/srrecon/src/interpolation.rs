@@ -1,0 +1,84 @@
+//! Sampling a high-resolution image at real positions (the warp `F_k` and decimation
+//! `D_k` of eq 2.32 fused into one interpolation) and the exact adjoint of that
+//! sampling as a scatter.
+//!
+//! A sample at `(x, y)` is `Σ_ij wy_j wx_i img[clamp(y0 + j), clamp(x0 + i)]` with the
+//! 1-D weights of the chosen kernel and a replicate border; the adjoint adds
+//! `r wy_j wx_i` into exactly the same cells, so the pair is transposed to rounding.
+
+use imaging::warp::{Interpolation, keys_weights};
+
+/// The up-to-four taps of one axis: first index (before clamping), weights, count.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct Taps {
+    idx: [usize; 4],
+    w: [f32; 4],
+    n: usize,
+}
+
+impl Taps {
+    /// The taps for position `p` on an axis of `len >= 1` samples.
+    #[inline]
+    pub(crate) fn new(p: f64, len: usize, interp: Interpolation) -> Taps {
+        let last = len as isize - 1;
+        let clamp = |i: isize| i.clamp(0, last) as usize;
+        match interp {
+            Interpolation::Nearest => Taps {
+                idx: [clamp(p.round() as isize), 0, 0, 0],
+                w: [1.0, 0.0, 0.0, 0.0],
+                n: 1,
+            },
+            Interpolation::Bilinear => {
+                let f = p.floor();
+                let t = (p - f) as f32;
+                let i = f as isize;
+                Taps {
+                    idx: [clamp(i), clamp(i + 1), 0, 0],
+                    w: [1.0 - t, t, 0.0, 0.0],
+                    n: 2,
+                }
+            }
+            Interpolation::Bicubic => {
+                let f = p.floor();
+                let i = f as isize;
+                Taps {
+                    idx: [clamp(i - 1), clamp(i), clamp(i + 1), clamp(i + 2)],
+                    w: keys_weights((p - f) as f32),
+                    n: 4,
+                }
+            }
+        }
+    }
+
+    #[inline]
+    fn iter(&self) -> impl Iterator<Item = (usize, f32)> + '_ {
+        self.idx[..self.n].iter().copied().zip(self.w[..self.n].iter().copied())
+    }
+}
+
+/// `img(x, y)` by the taps of both axes (gather).
+#[inline]
+pub(crate) fn gather(img: &ndarray::ArrayView2<'_, f32>, tx: &Taps, ty: &Taps) -> f32 {
+    let mut acc = 0.0;
+    for (iy, wy) in ty.iter() {
+        let row = img.row(iy);
+        let mut r = 0.0;
+        for (ix, wx) in tx.iter() {
+            r += wx * row[ix];
+        }
+        acc += wy * r;
+    }
+    acc
+}
+
+/// Adds `value` spread by the taps into `acc` (the transpose of [`gather`]).
+#[inline]
+pub(crate) fn scatter(acc: &mut ndarray::ArrayViewMut2<'_, f32>, tx: &Taps, ty: &Taps, value: f32) {
+    for (iy, wy) in ty.iter() {
+        let v = wy * value;
+        let mut row = acc.row_mut(iy);
+        for (ix, wx) in tx.iter() {
+            row[ix] += wx * v;
+        }
+    }
+}

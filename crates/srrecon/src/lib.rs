@@ -1,0 +1,86 @@
+//! # srrecon — multi-frame super-resolution (thesis ch 2.4.1–2.4.2, 3.7.3)
+//!
+//! Reconstructs a high-resolution (HR) image `x` from low-resolution (LR) frames
+//! under the imaging model of eq 2.32,
+//!
+//! ```text
+//! y_k = L_k D_k B_k F_k x + n_k
+//! ```
+//!
+//! with `F_k` the frame's motion (any planar [`imaging::geometry::Transform`], given in
+//! LR pixel coordinates as `x_k = H_k x_ref`), `B_k` the PSF ([`psf::Psf`]: Gaussian or
+//! box sensor averaging), `D_k` decimation by any factor > 1 (1.8 and 2.2 in the
+//! thesis) and `L_k` an optional gain field ([`illumination`]). The HR grid follows
+//! DESIGN.md: `round(S W) x round(S H)` pixels, HR centre `X` at `(X + 0.5)/S - 0.5` of
+//! the reference.
+//!
+//! - [`operator::Operator`]: `H_k = L_k D_k B_k F_k` applied matrix-free, with the
+//!   exact adjoint `H_k^T` as a scatter (`<H x, y> = <x, H^T y>` to rounding).
+//! - [`least_squares`]: the ML estimate (eq 2.36–2.39) by simulate-and-correct steepest
+//!   descent with exact line search, or conjugate gradients on the normal equations
+//!   (CG needs several times fewer iterations for the same objective), optional
+//!   Tikhonov term.
+//! - [`robust`]: Farsiu et al.'s L1 data term with optional bilateral TV
+//!   ([`regularize::BtvConfig`]: weight, window, decay) and Tikhonov, by steepest
+//!   descent with exact line search. Unregularised robust L1 is the default
+//!   ([`Solver::default`]), as the thesis uses for Table 3.3.
+//! - [`reconstruct()`]: the whole reconstruction from known transforms, with per-frame
+//!   illumination compensation and down-weighting / dropping of frames the model does
+//!   not explain, reported per frame; [`Pipeline`] adds registration by a `register`
+//!   method (or supplied transforms).
+//! - [`baseline::bicubic`]: the bicubic baseline of every SR table.
+//!
+//! Work is parallel over frames and rows (rayon); memory is `O(frames x LR + HR)`.
+//!
+//! ```
+//! use imaging::geometry::Transform;
+//! use srrecon::{ReconstructionConfig, Solver, reconstruct};
+//! use srrecon::least_squares::LeastSquaresConfig;
+//! use srrecon::operator::{Operator, OperatorConfig};
+//! use srrecon::psf::Psf;
+//!
+//! // an HR scene, and 6 LR frames simulated from it at magnification 1.8
+//! let op_cfg = OperatorConfig { scale: 1.8, psf: Psf::Gaussian { sigma: 1.0 }, ..Default::default() };
+//! let lr = (40, 40);
+//! let transforms: Vec<Transform> = (0..6)
+//!     .map(|k| Transform::translation(0.37 * k as f64 % 1.0, 0.61 * k as f64 % 1.0))
+//!     .collect();
+//! let op = Operator::new(lr, &vec![lr; 6], &transforms, None, &op_cfg).unwrap();
+//! let hr = ndarray::Array2::from_shape_fn(op.hr_dim(), |(y, x)| {
+//!     128.0 + 60.0 * ((x as f32) * 0.45).sin() * ((y as f32) * 0.3).cos()
+//! });
+//! let frames = op.forward(hr.view()).unwrap();
+//!
+//! let cfg = ReconstructionConfig {
+//!     operator: op_cfg,
+//!     solver: Solver::LeastSquares(LeastSquaresConfig { iterations: 40, ..Default::default() }),
+//!     ..Default::default()
+//! };
+//! let rec = reconstruct(&frames, &transforms, 0, &cfg).unwrap();
+//! let bic = srrecon::baseline::bicubic(frames[0].view(), 1.8).unwrap();
+//! let rmse = |a: &ndarray::Array2<f32>| {
+//!     (a.iter().zip(hr.iter()).map(|(a, b)| ((a - b) as f64).powi(2)).sum::<f64>() / a.len() as f64).sqrt()
+//! };
+//! assert!(rmse(&rec.image) < 0.5 * rmse(&bic));
+//! ```
+
+#![warn(missing_docs)]
+
+pub mod baseline;
+pub mod error;
+pub mod frames;
+pub mod illumination;
+mod interpolation;
+pub mod least_squares;
+pub mod operator;
+pub mod pipeline;
+pub mod psf;
+pub mod reconstruct;
+pub mod regularize;
+pub mod robust;
+pub mod single;
+pub mod system;
+
+pub use error::{Error, Result};
+pub use pipeline::{FrameDiagnostics, Pipeline, PipelineConfig, PipelineOutput, Registrar};
+pub use reconstruct::{FrameReport, FrameWeighting, Reconstruction, ReconstructionConfig, Solver, reconstruct, reconstruct_weighted};

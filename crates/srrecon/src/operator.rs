@@ -1,0 +1,377 @@
+//! The matrix-free imaging operators `H_k = L_k D_k B_k F_k` of eq 2.32 and their
+//! exact adjoints.
+//!
+//! # Geometry
+//!
+//! The high-resolution (HR) grid follows DESIGN.md: for a reference frame of `W x H`
+//! low-resolution (LR) pixels and magnification `S`, it has `round(S W) x round(S H)`
+//! pixels and HR pixel centre `X` sits at `(X + 0.5) / S - 0.5` of the reference. Frame
+//! `k` comes with `H_k` mapping reference LR coordinates to its own LR coordinates
+//! (`x_k = H_k x_ref`). LR pixel `u` of frame `k` therefore sees the scene at reference
+//! HR position
+//!
+//! ```text
+//! M_k u = A H_k⁻¹ u,      A = resampling(S): p -> S (p + 1/2) - 1/2
+//! ```
+//!
+//! # Operator
+//!
+//! ```text
+//! (H_k x)(u) = g_k(u) · Σ_X w(M_k u - X) (B x)(X)
+//! ```
+//!
+//! `B` is the separable PSF ([`crate::psf`]) on the HR grid, the sum is the
+//! interpolation kernel (Keys bicubic by default) evaluated at the non-integer sample
+//! position — warp `F_k` and decimation `D_k` by any factor in one step — and `g_k` the
+//! optional per-frame gain `L_k`. Blurring before the warp instead of after is exact for
+//! translations and isotropic PSFs and a second-order approximation for the small
+//! rotations and scalings of a burst.
+//!
+//! The adjoint is `H_k^T r = B^T Σ_u g_k(u) r(u) w(M_k u - ·)`, the scatter that
+//! transposes the gather. Memory: the operator stores one transform per frame plus the
+//! optional gain fields; [`Operator::adjoint`] uses at most one HR accumulator per
+//! rayon thread.
+
+use imaging::geometry::Transform;
+use imaging::warp::Interpolation;
+use imaging::Image;
+use ndarray::{Array2, ArrayView2, Axis, Zip};
+use rayon::prelude::*;
+
+use crate::error::{Error, Result};
+use crate::frames::{check_image, hr_dim};
+use crate::interpolation::{Taps, gather, scatter};
+use crate::psf::{Kernel, Psf, blur, blur_adjoint};
+
+/// Parameters of the imaging operator.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct OperatorConfig {
+    /// Magnification `S` (> 1; non-integer allowed). Default 2.
+    pub scale: f64,
+    /// PSF on the HR grid, in HR pixels. Default: Gaussian with sigma 1 HR pixel.
+    pub psf: Psf,
+    /// Interpolation kernel of the warp/decimation step. Default: bicubic (Keys).
+    pub interpolation: Interpolation,
+}
+
+impl Default for OperatorConfig {
+    fn default() -> Self {
+        Self {
+            scale: 2.0,
+            psf: Psf::Gaussian { sigma: 1.0 },
+            interpolation: Interpolation::Bicubic,
+        }
+    }
+}
+
+/// One frame's part of the model: its transform and optional gain field.
+#[derive(Debug, Clone)]
+struct FrameGeometry {
+    /// LR pixel of this frame -> reference HR position (`M_k` above).
+    lr_to_hr: Transform,
+    dim: (usize, usize),
+    gain: Option<Image>,
+}
+
+/// The stacked operator `[H_1; ...; H_n]` for a burst of frames.
+#[derive(Debug, Clone)]
+pub struct Operator {
+    hr_dim: (usize, usize),
+    scale: f64,
+    kernel: Kernel,
+    interpolation: Interpolation,
+    frames: Vec<FrameGeometry>,
+}
+
+impl Operator {
+    /// Builds the operator for frames of sizes `frame_dims` (rows, cols) related to a
+    /// reference of size `reference_dim` by `transforms` (reference LR -> frame LR,
+    /// `x_k = H_k x_ref`), with optional gain fields (`None`, or one optional field of
+    /// the frame's size per frame).
+    pub fn new(
+        reference_dim: (usize, usize),
+        frame_dims: &[(usize, usize)],
+        transforms: &[Transform],
+        gains: Option<&[Option<Image>]>,
+        config: &OperatorConfig,
+    ) -> Result<Operator> {
+        if frame_dims.is_empty() {
+            return Err(Error::NoFrames);
+        }
+        if transforms.len() != frame_dims.len() {
+            return Err(Error::SizeMismatch {
+                what: "number of transforms vs frames",
+                expected: (frame_dims.len(), 0),
+                got: (transforms.len(), 0),
+            });
+        }
+        if let Some(g) = gains
+            && g.len() != frame_dims.len()
+        {
+            return Err(Error::SizeMismatch {
+                what: "number of gain fields vs frames",
+                expected: (frame_dims.len(), 0),
+                got: (g.len(), 0),
+            });
+        }
+        let hr = hr_dim(reference_dim, config.scale)?;
+        let kernel = Kernel::new(&config.psf)?;
+        let a = Transform::resampling(config.scale)?;
+        let mut frames = Vec::with_capacity(frame_dims.len());
+        for (k, (&dim, h)) in frame_dims.iter().zip(transforms).enumerate() {
+            if dim.0 == 0 || dim.1 == 0 {
+                return Err(Error::Empty { what: "frame" });
+            }
+            if h.matrix().iter().flatten().any(|v| !v.is_finite()) {
+                return Err(Error::DegenerateTransform {
+                    frame: k,
+                    reason: "non-finite matrix",
+                });
+            }
+            let inv = h.inverse().map_err(|_| Error::DegenerateTransform {
+                frame: k,
+                reason: "singular matrix",
+            })?;
+            let gain = match gains.and_then(|g| g[k].as_ref()) {
+                Some(g) => {
+                    if g.dim() != dim {
+                        return Err(Error::SizeMismatch {
+                            what: "gain field vs frame",
+                            expected: dim,
+                            got: g.dim(),
+                        });
+                    }
+                    check_image(g.view(), "gain field", k)?;
+                    Some(g.clone())
+                }
+                None => None,
+            };
+            frames.push(FrameGeometry {
+                lr_to_hr: a.compose(&inv),
+                dim,
+                gain,
+            });
+        }
+        Ok(Operator {
+            hr_dim: hr,
+            scale: config.scale,
+            kernel,
+            interpolation: config.interpolation,
+            frames,
+        })
+    }
+
+    /// Size (rows, cols) of the HR grid.
+    pub fn hr_dim(&self) -> (usize, usize) {
+        self.hr_dim
+    }
+
+    /// The magnification.
+    pub fn scale(&self) -> f64 {
+        self.scale
+    }
+
+    /// Number of frames.
+    pub fn len(&self) -> usize {
+        self.frames.len()
+    }
+
+    /// `true` if the operator has no frames (never, for a successfully built one).
+    pub fn is_empty(&self) -> bool {
+        self.frames.is_empty()
+    }
+
+    /// Size (rows, cols) of frame `k`, `None` if out of range.
+    pub fn frame_dim(&self, k: usize) -> Option<(usize, usize)> {
+        self.frames.get(k).map(|f| f.dim)
+    }
+
+    /// Replaces the gain field of frame `k` (`None` = unit gain).
+    pub fn set_gain(&mut self, k: usize, gain: Option<Image>) -> Result<()> {
+        let dim = self
+            .frame_dim(k)
+            .ok_or(Error::InvalidParameter {
+                name: "frame index",
+                value: k as f64,
+                reason: "out of range",
+            })?;
+        if let Some(g) = &gain {
+            if g.dim() != dim {
+                return Err(Error::SizeMismatch {
+                    what: "gain field vs frame",
+                    expected: dim,
+                    got: g.dim(),
+                });
+            }
+            check_image(g.view(), "gain field", k)?;
+        }
+        self.frames[k].gain = gain;
+        Ok(())
+    }
+
+    /// Where each LR pixel of frame `k` samples the HR grid inside its footprint
+    /// (`-1/2 <= X <= W_hr - 1/2` on both axes): 1 there, 0 where the frame sees beyond
+    /// the reference's field of view (those pixels carry no information on `x`).
+    pub fn support(&self, k: usize) -> Option<Array2<f32>> {
+        let f = self.frames.get(k)?;
+        let (hh, hw) = (self.hr_dim.0 as f64, self.hr_dim.1 as f64);
+        Some(Array2::from_shape_fn(f.dim, |(y, x)| {
+            match f.lr_to_hr.try_apply(x as f64, y as f64) {
+                Some((px, py)) if (-0.5..=hw - 0.5).contains(&px) && (-0.5..=hh - 0.5).contains(&py) => 1.0,
+                _ => 0.0,
+            }
+        }))
+    }
+
+    fn check_hr(&self, x: ArrayView2<'_, f32>) -> Result<()> {
+        if x.dim() != self.hr_dim {
+            return Err(Error::SizeMismatch {
+                what: "HR image vs operator grid",
+                expected: self.hr_dim,
+                got: x.dim(),
+            });
+        }
+        Ok(())
+    }
+
+    /// `D_k F_k` applied to an already blurred HR image, times the gain.
+    fn sample_frame(&self, f: &FrameGeometry, z: &ArrayView2<'_, f32>) -> Image {
+        let (hh, hw) = self.hr_dim;
+        let mut out = Image::zeros(f.dim);
+        out.axis_iter_mut(Axis(0))
+            .into_par_iter()
+            .enumerate()
+            .for_each(|(y, mut row)| {
+                for (x, v) in row.iter_mut().enumerate() {
+                    *v = match f.lr_to_hr.try_apply(x as f64, y as f64) {
+                        Some((px, py)) => {
+                            let tx = Taps::new(px, hw, self.interpolation);
+                            let ty = Taps::new(py, hh, self.interpolation);
+                            gather(z, &tx, &ty)
+                        }
+                        None => 0.0,
+                    };
+                }
+                if let Some(g) = &f.gain {
+                    row.iter_mut().zip(g.row(y)).for_each(|(v, g)| *v *= g);
+                }
+            });
+        out
+    }
+
+    /// Adds `(D_k F_k)^T (g_k ⊙ r)` for rows `rows` of frame `f` into `acc`.
+    fn scatter_rows(&self, f: &FrameGeometry, r: &ArrayView2<'_, f32>, rows: std::ops::Range<usize>, acc: &mut Image) {
+        let (hh, hw) = self.hr_dim;
+        let mut accv = acc.view_mut();
+        for y in rows {
+            for (x, &v) in r.row(y).iter().enumerate() {
+                let v = match &f.gain {
+                    Some(g) => v * g[[y, x]],
+                    None => v,
+                };
+                if v == 0.0 {
+                    continue;
+                }
+                if let Some((px, py)) = f.lr_to_hr.try_apply(x as f64, y as f64) {
+                    let tx = Taps::new(px, hw, self.interpolation);
+                    let ty = Taps::new(py, hh, self.interpolation);
+                    scatter(&mut accv, &tx, &ty, v);
+                }
+            }
+        }
+    }
+
+    /// `H_k x` for every frame: the simulated LR frames of the HR image `x`.
+    pub fn forward(&self, x: ArrayView2<'_, f32>) -> Result<Vec<Image>> {
+        self.check_hr(x)?;
+        Ok(self.forward_unchecked(x))
+    }
+
+    pub(crate) fn forward_unchecked(&self, x: ArrayView2<'_, f32>) -> Vec<Image> {
+        let z = blur(x, &self.kernel);
+        let zv = z.view();
+        self.frames
+            .par_iter()
+            .map(|f| self.sample_frame(f, &zv))
+            .collect()
+    }
+
+    /// `H_k x` for frame `k` alone.
+    pub fn forward_frame(&self, k: usize, x: ArrayView2<'_, f32>) -> Result<Image> {
+        self.check_hr(x)?;
+        let f = self.frames.get(k).ok_or(Error::InvalidParameter {
+            name: "frame index",
+            value: k as f64,
+            reason: "out of range",
+        })?;
+        let z = blur(x, &self.kernel);
+        Ok(self.sample_frame(f, &z.view()))
+    }
+
+    /// `Σ_k H_k^T r_k`: the residuals of all frames projected back onto the HR grid.
+    pub fn adjoint(&self, residuals: &[Image]) -> Result<Image> {
+        if residuals.len() != self.frames.len() {
+            return Err(Error::SizeMismatch {
+                what: "number of residual images vs frames",
+                expected: (self.frames.len(), 0),
+                got: (residuals.len(), 0),
+            });
+        }
+        for (f, r) in self.frames.iter().zip(residuals) {
+            if r.dim() != f.dim {
+                return Err(Error::SizeMismatch {
+                    what: "residual vs frame",
+                    expected: f.dim,
+                    got: r.dim(),
+                });
+            }
+        }
+        Ok(self.adjoint_unchecked(residuals))
+    }
+
+    pub(crate) fn adjoint_unchecked(&self, residuals: &[Image]) -> Image {
+        // work items: (frame, row); contiguous runs of them scatter into one
+        // accumulator each, so at most ~one HR buffer per thread is alive.
+        let items: Vec<(usize, usize)> = self
+            .frames
+            .iter()
+            .enumerate()
+            .flat_map(|(k, f)| (0..f.dim.0).map(move |y| (k, y)))
+            .collect();
+        let per_thread = items.len().div_ceil(rayon::current_num_threads().max(1)).max(1);
+        let acc = items
+            .par_chunks(per_thread)
+            .map(|chunk| {
+                let mut acc = Image::zeros(self.hr_dim);
+                for &(k, y) in chunk {
+                    self.scatter_rows(&self.frames[k], &residuals[k].view(), y..y + 1, &mut acc);
+                }
+                acc
+            })
+            .reduce_with(|mut a, b| {
+                Zip::from(&mut a).and(&b).for_each(|a, b| *a += b);
+                a
+            })
+            .unwrap_or_else(|| Image::zeros(self.hr_dim));
+        blur_adjoint(acc.view(), &self.kernel)
+    }
+
+    /// `H_k^T r` for frame `k` alone.
+    pub fn adjoint_frame(&self, k: usize, r: ArrayView2<'_, f32>) -> Result<Image> {
+        let f = self.frames.get(k).ok_or(Error::InvalidParameter {
+            name: "frame index",
+            value: k as f64,
+            reason: "out of range",
+        })?;
+        if r.dim() != f.dim {
+            return Err(Error::SizeMismatch {
+                what: "residual vs frame",
+                expected: f.dim,
+                got: r.dim(),
+            });
+        }
+        let mut acc = Image::zeros(self.hr_dim);
+        self.scatter_rows(f, &r, 0..f.dim.0, &mut acc);
+        Ok(blur_adjoint(acc.view(), &self.kernel))
+    }
+}

@@ -1,0 +1,213 @@
+//! The end-to-end pipeline: frames in, registration of every frame to the reference
+//! (a `register` method, supplied transforms, or any [`Registrar`]), reconstruction,
+//! HR image out, with per-frame diagnostics.
+
+use imaging::Image;
+use imaging::geometry::Transform;
+use ndarray::ArrayView2;
+use rayon::prelude::*;
+
+use crate::error::{Error, Result};
+use crate::frames::validate_frames;
+use crate::reconstruct::{FrameReport, Reconstruction, ReconstructionConfig, reconstruct_weighted};
+
+/// Anything that registers a moving frame to the reference: returns `H` with
+/// `x_mov = H x_ref` and its quality. Implemented for [`register::Config`]; implement it
+/// to plug in another registration.
+pub trait Registrar: Sync {
+    /// Registers `moving` to `reference`; `Err` carries a one-line reason.
+    fn register(&self, reference: ArrayView2<'_, f32>, moving: ArrayView2<'_, f32>) -> std::result::Result<register::Registration, String>;
+}
+
+impl Registrar for register::Config {
+    fn register(&self, reference: ArrayView2<'_, f32>, moving: ArrayView2<'_, f32>) -> std::result::Result<register::Registration, String> {
+        register::register(reference, moving, self).map_err(|e| e.to_string())
+    }
+}
+
+/// Parameters of [`Pipeline`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct PipelineConfig {
+    /// Index of the reference frame (the HR grid is aligned with it). Default 0.
+    pub reference: usize,
+    /// Registration used by [`Pipeline::run`]. Default: local phase, affine.
+    pub registration: register::Config,
+    /// Reconstruction parameters (scale, PSF, solver, illumination, frame weighting).
+    pub reconstruction: ReconstructionConfig,
+    /// Drop frames whose registration reports `converged = false`. Default true.
+    pub drop_unconverged: bool,
+    /// Drop frames whose registration residual exceeds this multiple of the median
+    /// residual of the burst (needs >= 3 registered frames). Default 4.
+    pub registration_residual_drop: f64,
+}
+
+impl Default for PipelineConfig {
+    fn default() -> Self {
+        Self {
+            reference: 0,
+            registration: register::Config::default(),
+            reconstruction: ReconstructionConfig::default(),
+            drop_unconverged: true,
+            registration_residual_drop: 4.0,
+        }
+    }
+}
+
+/// Diagnostics of one frame.
+#[derive(Debug, Clone)]
+pub struct FrameDiagnostics {
+    /// The transform used (`x_k = H_k x_ref`; identity for a frame whose registration failed).
+    pub transform: Transform,
+    /// The registration result, when the frame was registered.
+    pub registration: Option<register::Registration>,
+    /// Why registration failed, if it did.
+    pub registration_error: Option<String>,
+    /// What the reconstruction did with the frame (weight, dropped, residual).
+    pub report: FrameReport,
+}
+
+/// The pipeline's result.
+#[derive(Debug, Clone)]
+pub struct PipelineOutput {
+    /// The HR image.
+    pub image: Image,
+    /// Per-frame diagnostics, in input order.
+    pub frames: Vec<FrameDiagnostics>,
+    /// The full reconstruction result (solver report, passes).
+    pub reconstruction: Reconstruction,
+}
+
+/// Multi-frame super-resolution from a burst.
+///
+/// ```
+/// use imaging::geometry::Transform;
+/// use srrecon::operator::{Operator, OperatorConfig};
+/// use srrecon::{Pipeline, PipelineConfig, ReconstructionConfig};
+///
+/// let op_cfg = OperatorConfig { scale: 2.0, ..Default::default() };
+/// let lr = (32, 32);
+/// let t: Vec<Transform> = (0..4).map(|k| Transform::translation(0.5 * (k % 2) as f64, 0.5 * (k / 2) as f64)).collect();
+/// let op = Operator::new(lr, &[lr; 4], &t, None, &op_cfg).unwrap();
+/// let hr = ndarray::Array2::from_shape_fn(op.hr_dim(), |(y, x)| 100.0 + 50.0 * ((x + y) as f32 * 0.2).sin());
+/// let frames = op.forward(hr.view()).unwrap();
+/// let cfg = PipelineConfig { reconstruction: ReconstructionConfig { operator: op_cfg, ..Default::default() }, ..Default::default() };
+/// let out = Pipeline::new(cfg).run_with_transforms(&frames, &t).unwrap();
+/// assert_eq!(out.image.dim(), (64, 64));
+/// assert!(out.frames.iter().all(|f| !f.report.dropped));
+/// ```
+#[derive(Debug, Clone, Default)]
+pub struct Pipeline {
+    config: PipelineConfig,
+}
+
+impl Pipeline {
+    /// A pipeline with `config`.
+    pub fn new(config: PipelineConfig) -> Self {
+        Self { config }
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &PipelineConfig {
+        &self.config
+    }
+
+    /// Registers every frame to the reference with `config.registration`, then
+    /// reconstructs.
+    pub fn run(&self, frames: &[Image]) -> Result<PipelineOutput> {
+        self.run_with_registrar(frames, &self.config.registration)
+    }
+
+    /// Reconstructs with supplied transforms (reference LR -> frame LR), no registration.
+    pub fn run_with_transforms(&self, frames: &[Image], transforms: &[Transform]) -> Result<PipelineOutput> {
+        validate_frames(frames, self.config.reference)?;
+        let rec = reconstruct_weighted(frames, transforms, self.config.reference, None, &self.config.reconstruction)?;
+        let diag = transforms
+            .iter()
+            .zip(&rec.frames)
+            .map(|(t, r)| FrameDiagnostics {
+                transform: *t,
+                registration: None,
+                registration_error: None,
+                report: r.clone(),
+            })
+            .collect();
+        Ok(PipelineOutput {
+            image: rec.image.clone(),
+            frames: diag,
+            reconstruction: rec,
+        })
+    }
+
+    /// Registers every frame to the reference with `registrar` (in parallel over
+    /// frames), then reconstructs. Frames whose registration fails, does not converge
+    /// (with `drop_unconverged`) or has an outlying residual are dropped and reported.
+    pub fn run_with_registrar(&self, frames: &[Image], registrar: &dyn Registrar) -> Result<PipelineOutput> {
+        let cfg = &self.config;
+        validate_frames(frames, cfg.reference)?;
+        if !(cfg.registration_residual_drop.is_finite() && cfg.registration_residual_drop >= 1.0) {
+            return Err(Error::InvalidParameter {
+                name: "registration_residual_drop",
+                value: cfg.registration_residual_drop,
+                reason: "must be finite and >= 1",
+            });
+        }
+        let reference = frames[cfg.reference].view();
+        let results: Vec<Option<std::result::Result<register::Registration, String>>> = frames
+            .par_iter()
+            .enumerate()
+            .map(|(k, f)| (k != cfg.reference).then(|| registrar.register(reference, f.view())))
+            .collect();
+        let mut residuals: Vec<f64> = results.iter().flatten().filter_map(|r| r.as_ref().ok()).map(|r| r.residual).filter(|v| v.is_finite()).collect();
+        residuals.sort_by(f64::total_cmp);
+        let median = (residuals.len() >= 3).then(|| residuals[residuals.len() / 2]);
+        let mut transforms = Vec::with_capacity(frames.len());
+        let mut prior = Vec::with_capacity(frames.len());
+        for r in &results {
+            match r {
+                None => {
+                    transforms.push(Transform::identity());
+                    prior.push((1.0, None));
+                }
+                Some(Err(msg)) => {
+                    transforms.push(Transform::identity());
+                    prior.push((0.0, Some(format!("registration failed: {msg}"))));
+                }
+                Some(Ok(reg)) => {
+                    transforms.push(reg.transform);
+                    let outlying = median.is_some_and(|m| m > 0.0 && reg.residual > cfg.registration_residual_drop * m);
+                    if cfg.drop_unconverged && !reg.converged {
+                        prior.push((0.0, Some("registration did not converge".to_string())));
+                    } else if outlying || !reg.residual.is_finite() {
+                        prior.push((0.0, Some(format!("registration residual {:.3} is an outlier", reg.residual))));
+                    } else {
+                        prior.push((1.0, None));
+                    }
+                }
+            }
+        }
+        let rec = reconstruct_weighted(frames, &transforms, cfg.reference, Some(&prior), &cfg.reconstruction)?;
+        let diag = results
+            .into_iter()
+            .zip(&transforms)
+            .zip(&rec.frames)
+            .map(|((r, t), rep)| {
+                let (registration, registration_error) = match r {
+                    None => (None, None),
+                    Some(Ok(reg)) => (Some(reg), None),
+                    Some(Err(e)) => (None, Some(e)),
+                };
+                FrameDiagnostics {
+                    transform: *t,
+                    registration,
+                    registration_error,
+                    report: rep.clone(),
+                }
+            })
+            .collect();
+        Ok(PipelineOutput {
+            image: rec.image.clone(),
+            frames: diag,
+            reconstruction: rec,
+        })
+    }
+}

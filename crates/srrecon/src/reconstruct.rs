@@ -1,0 +1,275 @@
+//! Multi-frame reconstruction from frames with known transforms: builds the operator,
+//! optionally compensates illumination, solves, and down-weights or drops frames that
+//! the model does not explain (bad registration, outliers), reporting every frame.
+
+use imaging::Image;
+use imaging::geometry::Transform;
+use ndarray::Array2;
+
+use crate::baseline::bicubic;
+use crate::error::{Error, Result};
+use crate::frames::validate_frames;
+use crate::illumination::{IlluminationConfig, estimate_gain};
+use crate::least_squares::{LeastSquaresConfig, SolveReport, least_squares};
+use crate::operator::{Operator, OperatorConfig};
+use crate::robust::{RobustConfig, robust};
+use crate::system::System;
+
+/// The reconstruction algorithm.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Solver {
+    /// Least squares / maximum likelihood (eq 2.36), by CG or steepest descent.
+    LeastSquares(LeastSquaresConfig),
+    /// Robust L1 (+ optional BTV / Tikhonov) after Farsiu et al., by steepest descent.
+    Robust(RobustConfig),
+}
+
+impl Default for Solver {
+    /// The thesis's Table 3.3 setting: Farsiu's robust L1 reconstruction without
+    /// regularisation.
+    fn default() -> Self {
+        Solver::Robust(RobustConfig::default())
+    }
+}
+
+/// How frames the model does not explain are treated. Frame residuals are the RMS of
+/// `H_k x - y_k` over the frame's support after a first solve; `m` is their median.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FrameWeighting {
+    /// Whether to re-weight at all (needs >= 3 usable frames). Default true.
+    pub enabled: bool,
+    /// Frames with residual above `downweight_above · m` get weight
+    /// `(downweight_above · m / residual)²`. Default 1.5.
+    pub downweight_above: f64,
+    /// Frames with residual above `drop_above · m` are dropped. Default 3.
+    pub drop_above: f64,
+    /// Frames whose support covers less than this fraction of their pixels are
+    /// dropped before solving. Default 0.25.
+    pub min_overlap: f64,
+}
+
+impl Default for FrameWeighting {
+    fn default() -> Self {
+        Self {
+            enabled: true,
+            downweight_above: 1.5,
+            drop_above: 3.0,
+            min_overlap: 0.25,
+        }
+    }
+}
+
+/// Parameters of [`reconstruct`].
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct ReconstructionConfig {
+    /// Magnification, PSF and interpolation of the imaging model.
+    pub operator: OperatorConfig,
+    /// Reconstruction algorithm. Default: unregularised robust L1.
+    pub solver: Solver,
+    /// Per-frame illumination compensation; `None` (default) = unit gains.
+    pub illumination: Option<IlluminationConfig>,
+    /// Outlier-frame handling.
+    pub weighting: FrameWeighting,
+}
+
+/// What happened to one frame.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FrameReport {
+    /// Index in the input.
+    pub index: usize,
+    /// Final data weight in [0, 1] (0 when dropped).
+    pub weight: f64,
+    /// Whether the frame was left out.
+    pub dropped: bool,
+    /// Why it was dropped or down-weighted, if it was.
+    pub reason: Option<String>,
+    /// Fraction of the frame's pixels that see the reference's field of view.
+    pub overlap: f64,
+    /// RMS of `H_k x - y_k` over the support (grey levels), final estimate.
+    pub residual_rms: f64,
+    /// Range `(min, max)` of the estimated gain field, with illumination compensation.
+    pub gain_range: Option<(f32, f32)>,
+}
+
+/// The result of a reconstruction.
+#[derive(Debug, Clone)]
+pub struct Reconstruction {
+    /// The HR estimate (0..255 scale, not clamped).
+    pub image: Image,
+    /// Per-frame diagnostics, in input order.
+    pub frames: Vec<FrameReport>,
+    /// The solver's report of the final solve.
+    pub solve: SolveReport,
+    /// Solves run (2 when frame weights changed after the first).
+    pub passes: usize,
+}
+
+/// Reconstructs the HR image from `frames` with known `transforms` (reference LR ->
+/// frame LR coordinates, `x_k = H_k x_ref`; normally the identity for `reference`).
+pub fn reconstruct(frames: &[Image], transforms: &[Transform], reference: usize, config: &ReconstructionConfig) -> Result<Reconstruction> {
+    reconstruct_weighted(frames, transforms, reference, None, config)
+}
+
+/// [`reconstruct`] with prior frame weights in [0, 1] (e.g. from registration
+/// quality; 0 drops a frame), reasons included in the report.
+pub fn reconstruct_weighted(
+    frames: &[Image],
+    transforms: &[Transform],
+    reference: usize,
+    prior: Option<&[(f64, Option<String>)]>,
+    config: &ReconstructionConfig,
+) -> Result<Reconstruction> {
+    validate_frames(frames, reference)?;
+    if transforms.len() != frames.len() {
+        return Err(Error::SizeMismatch {
+            what: "number of transforms vs frames",
+            expected: (frames.len(), 0),
+            got: (transforms.len(), 0),
+        });
+    }
+    if let Some(p) = prior {
+        if p.len() != frames.len() {
+            return Err(Error::SizeMismatch {
+                what: "number of prior weights vs frames",
+                expected: (frames.len(), 0),
+                got: (p.len(), 0),
+            });
+        }
+        if let Some((k, (w, _))) = p.iter().enumerate().find(|(_, (w, _))| !(w.is_finite() && (0.0..=1.0).contains(w))) {
+            return Err(Error::InvalidParameter {
+                name: "prior frame weight",
+                value: *w,
+                reason: if k == reference { "reference weight must be in [0, 1]" } else { "must be in [0, 1]" },
+            });
+        }
+    }
+    let wcfg = &config.weighting;
+    for (name, v) in [("downweight_above", wcfg.downweight_above), ("drop_above", wcfg.drop_above)] {
+        if !(v.is_finite() && v >= 1.0) {
+            return Err(Error::InvalidParameter { name, value: v, reason: "must be finite and >= 1" });
+        }
+    }
+    if !(wcfg.min_overlap.is_finite() && (0.0..=1.0).contains(&wcfg.min_overlap)) {
+        return Err(Error::InvalidParameter {
+            name: "min_overlap",
+            value: wcfg.min_overlap,
+            reason: "must be in [0, 1]",
+        });
+    }
+    let scale = config.operator.scale;
+    let x0 = bicubic(frames[reference].view(), scale)?;
+
+    // illumination relative to the reference frame
+    let reference_inv = transforms[reference].inverse().map_err(|_| Error::DegenerateTransform {
+        frame: reference,
+        reason: "singular matrix",
+    })?;
+    let gains: Vec<Option<Image>> = match &config.illumination {
+        None => vec![None; frames.len()],
+        Some(icfg) => frames
+            .iter()
+            .enumerate()
+            .map(|(k, f)| {
+                if k == reference {
+                    return Ok(None);
+                }
+                let rel = transforms[k].compose(&reference_inv);
+                estimate_gain(frames[reference].view(), f.view(), &rel, icfg).map(Some)
+            })
+            .collect::<Result<_>>()?,
+    };
+    let dims: Vec<_> = frames.iter().map(|f| f.dim()).collect();
+    let op = Operator::new(frames[reference].dim(), &dims, transforms, Some(&gains), &config.operator)?;
+
+    let supports: Vec<Array2<f32>> = (0..frames.len()).map(|k| op.support(k).unwrap_or_else(|| Array2::zeros(dims[k]))).collect();
+    let mut reports: Vec<FrameReport> = supports
+        .iter()
+        .enumerate()
+        .map(|(k, s)| {
+            let overlap = s.mean().unwrap_or(0.0) as f64;
+            let (mut weight, mut reason) = prior.map_or((1.0, None), |p| (p[k].0, p[k].1.clone()));
+            if overlap < wcfg.min_overlap {
+                weight = 0.0;
+                reason = Some(format!("overlap {overlap:.2} below {:.2}", wcfg.min_overlap));
+            }
+            FrameReport {
+                index: k,
+                weight,
+                dropped: weight == 0.0,
+                reason,
+                overlap,
+                residual_rms: f64::NAN,
+                gain_range: gains[k].as_ref().map(|g| g.iter().fold((f32::MAX, f32::MIN), |(lo, hi), &v| (lo.min(v), hi.max(v)))),
+            }
+        })
+        .collect();
+
+    let solve = |reports: &[FrameReport]| -> Result<(Image, SolveReport)> {
+        if reports.iter().all(|r| r.weight == 0.0) {
+            return Err(Error::NoUsableFrames("every frame was dropped (overlap or registration)"));
+        }
+        let weights: Vec<Array2<f32>> = supports.iter().zip(reports).map(|(s, r)| s.mapv(|v| v * r.weight as f32)).collect();
+        let system = System::new(&op, frames, &weights)?;
+        match &config.solver {
+            Solver::LeastSquares(c) => least_squares(&system, x0.view(), c),
+            Solver::Robust(c) => robust(&system, x0.view(), c),
+        }
+    };
+    let (mut x, mut report) = solve(&reports)?;
+    let mut passes = 1;
+    let rms = |x: &Image| -> Vec<f64> {
+        let sim = op.forward_unchecked(x.view());
+        sim.iter()
+            .zip(frames)
+            .zip(&supports)
+            .map(|((s, y), w)| {
+                let (mut sse, mut n) = (0.0f64, 0.0f64);
+                ndarray::Zip::from(s).and(y).and(w).for_each(|s, y, w| {
+                    sse += (*w as f64) * ((s - y) as f64).powi(2);
+                    n += *w as f64;
+                });
+                if n > 0.0 { (sse / n).sqrt() } else { f64::NAN }
+            })
+            .collect()
+    };
+    let mut residuals = rms(&x);
+    let active: Vec<usize> = reports.iter().filter(|r| r.weight > 0.0).map(|r| r.index).collect();
+    if wcfg.enabled && active.len() >= 3 {
+        let mut vals: Vec<f64> = active.iter().map(|&k| residuals[k]).filter(|v| v.is_finite()).collect();
+        vals.sort_by(f64::total_cmp);
+        let median = vals.get(vals.len() / 2).copied().unwrap_or(0.0);
+        let mut changed = false;
+        for &k in &active {
+            let r = residuals[k];
+            if median.is_nan() || median <= 0.0 || !r.is_finite() {
+                continue;
+            }
+            let ratio = r / median;
+            let rep = &mut reports[k];
+            if ratio > wcfg.drop_above && k != reference {
+                rep.weight = 0.0;
+                rep.dropped = true;
+                rep.reason = Some(format!("residual {r:.2} = {ratio:.1} x median, above {:.1}", wcfg.drop_above));
+                changed = true;
+            } else if ratio > wcfg.downweight_above {
+                rep.weight *= (wcfg.downweight_above / ratio).powi(2);
+                rep.reason = Some(format!("residual {r:.2} = {ratio:.1} x median: down-weighted"));
+                changed = true;
+            }
+        }
+        if changed {
+            (x, report) = solve(&reports)?;
+            passes = 2;
+            residuals = rms(&x);
+        }
+    }
+    for (rep, r) in reports.iter_mut().zip(residuals) {
+        rep.residual_rms = r;
+    }
+    Ok(Reconstruction {
+        image: x,
+        frames: reports,
+        solve: report,
+        passes,
+    })
+}

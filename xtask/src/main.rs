@@ -1,0 +1,104 @@
+//! Maintainer tasks of the hqimage workspace (`cargo xtask ...`, DESIGN.md's benchmark
+//! and table contract):
+//!
+//! * `datasets`  — regenerate every synthetic benchmark set into `datasets/generated/`
+//! * `tables [--check]` — run the experiments on them, print the error tables beside the
+//!   thesis figures, write them to `docs/results/`; `--check` compares against
+//!   `datasets/bounds.toml` and fails on any miss
+//! * `reproduce` — datasets + tables + plots: the main job
+//! * `bench` — run the criterion benches and summarise them
+//! * `theory` — the local-phase error theory of thesis Fig 3.4
+
+mod bench;
+mod bounds;
+mod datasets;
+mod sampler;
+
+use std::path::{Path, PathBuf};
+
+use clap::{Parser, Subcommand};
+
+#[derive(Debug, Parser)]
+#[command(name = "xtask", about = "hqimage maintainer tasks")]
+struct Cli {
+    #[command(subcommand)]
+    command: Task,
+}
+
+#[derive(Debug, Subcommand)]
+enum Task {
+    /// Regenerate the synthetic benchmark data sets into datasets/generated/.
+    Datasets,
+    /// Run the experiments and print/write the error tables.
+    Tables {
+        /// Compare against datasets/bounds.toml and exit non-zero on any miss.
+        #[arg(long)]
+        check: bool,
+    },
+    /// Datasets, tables and plots: the main job.
+    Reproduce,
+    /// Run the criterion benches and summarise them in docs/results/bench.md.
+    Bench {
+        /// Only this crate.
+        #[arg(long)]
+        only: Option<String>,
+    },
+}
+
+/// The workspace root (the parent of this crate).
+pub fn workspace_root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .map(Path::to_path_buf)
+        .unwrap_or_else(|| PathBuf::from("."))
+}
+
+/// Writes `docs/results/NAME`.
+pub fn write_result(root: &Path, name: &str, text: &str) -> Result<(), String> {
+    let dir = root.join("docs/results");
+    std::fs::create_dir_all(&dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+    std::fs::write(dir.join(name), text).map_err(|e| format!("{name}: {e}"))
+}
+
+fn datasets(root: &Path) -> Result<(), String> {
+    let spec = datasets::read_spec(&root.join("datasets/registration.toml"))?;
+    let out = root.join("datasets/generated/registration");
+    let t0 = std::time::Instant::now();
+    let m = datasets::generate_registration(&spec, &out)?;
+    let mut counts = std::collections::BTreeMap::<&str, usize>::new();
+    for p in &m.pairs {
+        *counts.entry(p.set.as_str()).or_default() += 1;
+    }
+    println!(
+        "registration: {} pairs of {}x{} in {} ({:.1} s)",
+        m.pairs.len(),
+        spec.cols,
+        spec.rows,
+        out.display(),
+        t0.elapsed().as_secs_f64()
+    );
+    for (set, n) in counts {
+        println!("  {set:<12} {n:>4} pairs");
+    }
+    Ok(())
+}
+
+fn tables(_root: &Path, _check: bool) -> Result<bool, String> {
+    println!("tables: no experiments are registered yet (the registration and super-resolution tables arrive with their crates)");
+    Ok(true)
+}
+
+fn main() {
+    let cli = Cli::parse();
+    let root = workspace_root();
+    let result = match cli.command {
+        Task::Datasets => datasets(&root),
+        Task::Tables { check } => tables(&root, check).and_then(|ok| if ok { Ok(()) } else { Err("bounds check failed".into()) }),
+        Task::Reproduce => datasets(&root).and_then(|()| tables(&root, false)).map(|_| ()),
+        Task::Bench { only } => bench::run(&root, only.as_deref()),
+    };
+    if let Err(e) = result {
+        eprintln!("xtask: {e}");
+        std::process::exit(1);
+    }
+}
