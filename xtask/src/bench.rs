@@ -34,7 +34,10 @@ fn collect(dir: &Path, root: &Path, out: &mut Vec<BenchFigure>) {
                         .and_then(|q| q.strip_prefix(root).ok())
                         .map(|q| q.to_string_lossy().into_owned())
                         .unwrap_or_default();
-                    out.push(BenchFigure { id, median_ms: ns / 1e6 });
+                    out.push(BenchFigure {
+                        id,
+                        median_ms: ns / 1e6,
+                    });
                 }
             } else {
                 collect(&p, root, out);

@@ -69,7 +69,16 @@ mod tests {
     fn misses_are_reported() {
         let p = std::env::temp_dir().join(format!("hqimage-bounds-{}.toml", std::process::id()));
         std::fs::write(&p, "[[bound]]\nkey = \"a\"\nmax = 1.0\n[[bound]]\nkey = \"b\"\nmin = 2.0\n[[bound]]\nkey = \"c\"\nmax = 1.0\n").unwrap();
-        let figs = [Figure { key: "a".into(), value: 0.5 }, Figure { key: "b".into(), value: 1.0 }];
+        let figs = [
+            Figure {
+                key: "a".into(),
+                value: 0.5,
+            },
+            Figure {
+                key: "b".into(),
+                value: 1.0,
+            },
+        ];
         let m = check(&figs, &p).unwrap();
         assert_eq!(m.len(), 2, "{m:?}");
         assert!(m[0].starts_with("b:") && m[1].starts_with("c:"));

@@ -13,10 +13,10 @@
 
 use std::path::Path;
 
+use imaging::Image;
 use imaging::geometry::{Model, Transform};
 use imaging::scenes::Scene;
 use imaging::warp::{WarpOptions, warp};
-use imaging::Image;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
@@ -60,6 +60,9 @@ pub struct SetSpec {
     /// JPEG quality of a final round trip.
     #[serde(default)]
     pub jpeg: Option<u8>,
+    /// Scenes of this set, instead of the spec's.
+    #[serde(default)]
+    pub scenes: Option<Vec<String>>,
 }
 
 /// The whole registration spec (`datasets/registration.toml`).
@@ -149,7 +152,13 @@ fn scene_by_name(name: &str) -> Result<Scene, String> {
 }
 
 /// Draws a transform of `model` about the centre `(cx, cy)`.
-fn sample_transform(model: Model, r: &TransformRanges, cx: f64, cy: f64, s: &mut Sampler) -> Result<Transform, String> {
+fn sample_transform(
+    model: Model,
+    r: &TransformRanges,
+    cx: f64,
+    cy: f64,
+    s: &mut Sampler,
+) -> Result<Transform, String> {
     let angle = s.symmetric(r.rotation_deg).to_radians();
     let (tx, ty) = (s.symmetric(r.shift), s.symmetric(r.shift));
     let (sin, cos) = angle.sin_cos();
@@ -160,10 +169,16 @@ fn sample_transform(model: Model, r: &TransformRanges, cx: f64, cy: f64, s: &mut
             [[k * cos, -k * sin, tx], [k * sin, k * cos, ty], [0.0, 0.0, 1.0]]
         }
         Model::Affine | Model::Projective => {
-            let (sx, sy) = (s.uniform(r.scale[0], r.scale[1]), s.uniform(r.scale[0], r.scale[1]));
+            let (sx, sy) = (
+                s.uniform(r.scale[0], r.scale[1]),
+                s.uniform(r.scale[0], r.scale[1]),
+            );
             let sh = s.symmetric(r.shear);
             // R(angle) * diag(sx, sy) * [[1, sh], [0, 1]]
-            let a = [[cos * sx, cos * sx * sh - sin * sy], [sin * sx, sin * sx * sh + cos * sy]];
+            let a = [
+                [cos * sx, cos * sx * sh - sin * sy],
+                [sin * sx, sin * sx * sh + cos * sy],
+            ];
             let (p, q) = if model == Model::Projective {
                 (s.symmetric(r.perspective), s.symmetric(r.perspective))
             } else {
@@ -195,7 +210,9 @@ fn form_image(
     // mov_hr(Y) = scene(H_hr^-1 Y + margin)
     let h_hr = h.rescaled(ss).map_err(e)?;
     let to_scene = Transform::translation(margin as f64, margin as f64).compose(&h_hr.inverse().map_err(e)?);
-    let mut img = warp(scene_hr.view(), &to_scene, hr_dim, &WarpOptions::default()).map_err(e)?.image;
+    let mut img = warp(scene_hr.view(), &to_scene, hr_dim, &WarpOptions::default())
+        .map_err(e)?
+        .image;
     if let Some(sigma) = set.blur {
         img = imaging::blur::gaussian_blur(img.view(), sigma * ss).map_err(e)?;
     }
@@ -254,8 +271,20 @@ fn make_pair(spec: &RegistrationSpec, job: Job, out: &Path) -> Result<PairRecord
     let set = &spec.sets[job.set];
     let model: Model = set.models[job.model].parse()?;
     let noise = set.noise[job.level];
-    let mut s = Sampler::new(spec.seed, &[job.set as u64, job.model as u64, job.level as u64, job.index as u64]);
-    let scene_name = &spec.scenes[s.below(spec.scenes.len())];
+    let mut s = Sampler::new(
+        spec.seed,
+        &[
+            job.set as u64,
+            job.model as u64,
+            job.level as u64,
+            job.index as u64,
+        ],
+    );
+    let scenes = set.scenes.as_ref().unwrap_or(&spec.scenes);
+    if scenes.is_empty() {
+        return Err(format!("set {}: no scenes", set.name));
+    }
+    let scene_name = &scenes[s.below(scenes.len())];
     let scene = scene_by_name(scene_name)?;
     let scene_seed = s.next_u64() >> 16;
     let (cx, cy) = ((spec.cols as f64 - 1.0) / 2.0, (spec.rows as f64 - 1.0) / 2.0);
@@ -266,14 +295,27 @@ fn make_pair(spec: &RegistrationSpec, job: Job, out: &Path) -> Result<PairRecord
     let margin = ss * (view_reach(&h, spec.rows, spec.cols)?.ceil() as usize + MARGIN_PAD_PX);
     let scene_dim = (spec.rows * ss + 2 * margin, spec.cols * ss + 2 * margin);
     let scene_hr = imaging::scenes::render(scene, scene_dim, scene_seed).map_err(|e| e.to_string())?;
-    let (ref_img, d_ref) = form_image(&scene_hr, margin, &Transform::identity(), spec, set, noise, &mut s)?;
+    let (ref_img, d_ref) = form_image(
+        &scene_hr,
+        margin,
+        &Transform::identity(),
+        spec,
+        set,
+        noise,
+        &mut s,
+    )?;
     let (mov_img, d_mov) = form_image(&scene_hr, margin, &h, spec, set, noise, &mut s)?;
     let id = format!("{}-{}-n{}-{:03}", set.name, model.name(), noise, job.index);
     let dir = out.join(&set.name);
-    let (rel_ref, rel_mov) = (format!("{}/{id}_ref.png", set.name), format!("{}/{id}_mov.png", set.name));
+    let (rel_ref, rel_mov) = (
+        format!("{}/{id}_ref.png", set.name),
+        format!("{}/{id}_mov.png", set.name),
+    );
     let depth = imaging::io::BitDepth::Eight;
-    imaging::io::save_grey(&dir.join(format!("{id}_ref.png")), ref_img.view(), depth).map_err(|e| e.to_string())?;
-    imaging::io::save_grey(&dir.join(format!("{id}_mov.png")), mov_img.view(), depth).map_err(|e| e.to_string())?;
+    imaging::io::save_grey(dir.join(format!("{id}_ref.png")), ref_img.view(), depth)
+        .map_err(|e| e.to_string())?;
+    imaging::io::save_grey(dir.join(format!("{id}_mov.png")), mov_img.view(), depth)
+        .map_err(|e| e.to_string())?;
     Ok(PairRecord {
         id,
         set: set.name.clone(),
@@ -305,7 +347,12 @@ pub fn generate_registration(spec: &RegistrationSpec, out: &Path) -> Result<Mani
         for mi in 0..set.models.len() {
             for li in 0..set.noise.len() {
                 for index in 0..set.pairs {
-                    jobs.push(Job { set: si, model: mi, level: li, index });
+                    jobs.push(Job {
+                        set: si,
+                        model: mi,
+                        level: li,
+                        index,
+                    });
                 }
             }
         }
@@ -326,7 +373,8 @@ pub fn generate_registration(spec: &RegistrationSpec, out: &Path) -> Result<Mani
 
 /// Reads a manifest written by [`generate_registration`].
 pub fn read_manifest(path: &Path) -> Result<Manifest, String> {
-    let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e} (run `cargo xtask datasets` first)", path.display()))?;
+    let text = std::fs::read_to_string(path)
+        .map_err(|e| format!("{}: {e} (run `cargo xtask datasets` first)", path.display()))?;
     serde_json::from_str(&text).map_err(|e| format!("{}: {e}", path.display()))
 }
 
@@ -374,7 +422,7 @@ mod tests {
         assert_eq!(fa.len(), 2 * m.pairs.len() + 1);
         assert!(fa == fb, "two runs differ");
         // every set is there and every matrix is of its declared model
-        for set in ["noise", "varblur", "illum", "combo", "projective"] {
+        for set in ["noise", "varblur", "illum", "combo", "projective", "periodic"] {
             assert!(m.pairs.iter().any(|p| p.set == set), "{set}");
         }
         for p in &m.pairs {
@@ -400,14 +448,17 @@ mod tests {
             varblur: None,
             illum_darkest: None,
             jpeg: None,
+            scenes: None,
         }];
         let base = std::env::temp_dir().join(format!("hqimage-datasets-geom-{}", std::process::id()));
         let m = generate_registration(&spec, &base).unwrap();
         let p = &m.pairs[0];
-        let r = imaging::io::load_grey(&base.join(&p.reference)).unwrap();
-        let mv = imaging::io::load_grey(&base.join(&p.moving)).unwrap();
+        let r = imaging::io::load_grey(base.join(&p.reference)).unwrap();
+        let mv = imaging::io::load_grey(base.join(&p.moving)).unwrap();
         let h = Transform::from_matrix(p.matrix).unwrap();
-        let back = warp(mv.view(), &h, r.dim(), &WarpOptions::default()).unwrap().image;
+        let back = warp(mv.view(), &h, r.dim(), &WarpOptions::default())
+            .unwrap()
+            .image;
         let (mut err, mut n) = (0.0f64, 0);
         for y in 12..52 {
             for x in 12..52 {

@@ -12,7 +12,10 @@
 mod bench;
 mod bounds;
 mod datasets;
+mod registration;
 mod sampler;
+mod superres;
+mod theory;
 
 use std::path::{Path, PathBuf};
 
@@ -28,7 +31,11 @@ struct Cli {
 #[derive(Debug, Subcommand)]
 enum Task {
     /// Regenerate the synthetic benchmark data sets into datasets/generated/.
-    Datasets,
+    Datasets {
+        /// Registration spec to use instead of datasets/registration.toml.
+        #[arg(long, value_name = "TOML")]
+        spec: Option<PathBuf>,
+    },
     /// Run the experiments and print/write the error tables.
     Tables {
         /// Compare against datasets/bounds.toml and exit non-zero on any miss.
@@ -37,6 +44,8 @@ enum Task {
     },
     /// Datasets, tables and plots: the main job.
     Reproduce,
+    /// The local-phase error theory of thesis Fig 3.4 (table and plot in docs/results/).
+    Theory,
     /// Run the criterion benches and summarise them in docs/results/bench.md.
     Bench {
         /// Only this crate.
@@ -60,11 +69,15 @@ pub fn write_result(root: &Path, name: &str, text: &str) -> Result<(), String> {
     std::fs::write(dir.join(name), text).map_err(|e| format!("{name}: {e}"))
 }
 
-fn datasets(root: &Path) -> Result<(), String> {
-    let spec = datasets::read_spec(&root.join("datasets/registration.toml"))?;
+fn datasets(root: &Path, spec: Option<&Path>) -> Result<(), String> {
+    let default_spec = root.join("datasets/registration.toml");
+    let spec = datasets::read_spec(spec.unwrap_or(&default_spec))?;
     let out = root.join("datasets/generated/registration");
     let t0 = std::time::Instant::now();
     let m = datasets::generate_registration(&spec, &out)?;
+    let sr = root.join("datasets/generated/superres");
+    superres::generate(&sr)?;
+    println!("super-resolution sets in {}", sr.display());
     let mut counts = std::collections::BTreeMap::<&str, usize>::new();
     for p in &m.pairs {
         *counts.entry(p.set.as_str()).or_default() += 1;
@@ -83,18 +96,49 @@ fn datasets(root: &Path) -> Result<(), String> {
     Ok(())
 }
 
-fn tables(_root: &Path, _check: bool) -> Result<bool, String> {
-    println!("tables: no experiments are registered yet (the registration and super-resolution tables arrive with their crates)");
-    Ok(true)
+fn tables(root: &Path, check: bool) -> Result<bool, String> {
+    let generated = root.join("datasets/generated");
+    let mut figures = Vec::new();
+    let (md, figs) = registration::run(&generated.join("registration"))?;
+    print!("{md}");
+    write_result(root, "registration.md", &md)?;
+    figures.extend(figs);
+    let md = superres::tables(
+        &generated.join("superres"),
+        &root.join("docs/results/superres.md"),
+    )?;
+    print!("{md}");
+    if !check {
+        return Ok(true);
+    }
+    let misses = bounds::check(&figures, &root.join("datasets/bounds.toml"))?;
+    for m in &misses {
+        eprintln!("bound missed: {m}");
+    }
+    println!("bounds: {} missed", misses.len());
+    Ok(misses.is_empty())
+}
+
+fn theory(root: &Path) -> Result<(), String> {
+    theory::run(&root.join("docs/results"))
 }
 
 fn main() {
     let cli = Cli::parse();
     let root = workspace_root();
     let result = match cli.command {
-        Task::Datasets => datasets(&root),
-        Task::Tables { check } => tables(&root, check).and_then(|ok| if ok { Ok(()) } else { Err("bounds check failed".into()) }),
-        Task::Reproduce => datasets(&root).and_then(|()| tables(&root, false)).map(|_| ()),
+        Task::Datasets { spec } => datasets(&root, spec.as_deref()),
+        Task::Tables { check } => tables(&root, check).and_then(|ok| {
+            if ok {
+                Ok(())
+            } else {
+                Err("bounds check failed".into())
+            }
+        }),
+        Task::Reproduce => datasets(&root, None)
+            .and_then(|()| tables(&root, false))
+            .and_then(|_| theory(&root)),
+        Task::Theory => theory(&root),
         Task::Bench { only } => bench::run(&root, only.as_deref()),
     };
     if let Err(e) = result {

@@ -56,7 +56,10 @@ mod tests {
     fn streams_are_reproducible_and_distinct() {
         let a: Vec<u64> = (0..4).map(|_| Sampler::new(1, &[2, 3]).next_u64()).collect();
         assert!(a.windows(2).all(|w| w[0] == w[1]));
-        assert_ne!(Sampler::new(1, &[2, 3]).next_u64(), Sampler::new(1, &[3, 2]).next_u64());
+        assert_ne!(
+            Sampler::new(1, &[2, 3]).next_u64(),
+            Sampler::new(1, &[3, 2]).next_u64()
+        );
         let mut s = Sampler::new(7, &[]);
         let mean = (0..20000).map(|_| s.unit()).sum::<f64>() / 20000.0;
         assert!((mean - 0.5).abs() < 0.01);

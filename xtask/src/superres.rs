@@ -5,8 +5,8 @@
 //!   with `imaging::forward::ForwardModel` (affine motion, magnification 1.8), writing
 //!   PNGs and `superres/manifest.json` (true transforms, PSF, gains) under `out_dir`:
 //!   - set 1: Gaussian blur "window 4, variance 2" (sigma = sqrt 2 HR px), noise sigma 1–6;
-//!   - set 2: smoothly varying Gaussian blur, "window 5–9" (sigma 1.77–3.18 HR px, the
-//!     same window/sigma ratio as set 1), noise sigma 1, 3, 6;
+//!   - set 2: smoothly varying Gaussian blur, "window 5–9" (read as the ±2 sigma span:
+//!     sigma 1.25–2.25 HR px), noise sigma 1, 3, 6;
 //!   - set 3: uniform Gaussian blur (sigma sqrt 2), a different radial point-source
 //!     illumination per frame (darkest/brightest 0.2–0.4), noise variance 3 (and
 //!     sigma 1 and 6 for the targets).
@@ -26,6 +26,7 @@
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
+use imaging::Image;
 use imaging::forward::{ForwardModel, Illumination, TransformRanges};
 use imaging::geometry::{Model, Transform};
 use imaging::io::{BitDepth, load_grey, save_grey};
@@ -33,10 +34,11 @@ use imaging::metrics::{mean_shift_error, rmse};
 use imaging::resample::{Psf, resize};
 use imaging::scenes::{Scene, render};
 use imaging::warp::Interpolation;
-use imaging::Image;
 use serde::{Deserialize, Serialize};
 use srrecon::operator::OperatorConfig;
-use srrecon::{Pipeline, PipelineConfig, ReconstructionConfig};
+use srrecon::regularize::BtvConfig;
+use srrecon::robust::{RobustConfig, RobustMethod};
+use srrecon::{Pipeline, PipelineConfig, ReconstructionConfig, Solver};
 
 /// Magnification of every set (thesis: "magnified by a factor of 1.8 in all the cases").
 const SCALE: f64 = 1.8;
@@ -45,12 +47,16 @@ const FRAMES: usize = 8;
 /// HR ground-truth size (rows, cols): LR frames of 142 x 142, and the SR grid
 /// round(1.8 * 142) = 256 matches the truth exactly.
 const HR_DIM: (usize, usize) = (256, 256);
+/// Steepest-descent iterations of the unregularised robust SR (the library default is
+/// 20; 40 gets closer to the L1 optimum before noise takes over).
+const SR_ITERATIONS: usize = 40;
 /// HR border (pixels) left out of `eps_re`.
 pub const EVAL_MARGIN: usize = 8;
 /// Set 1/3 PSF: "window 4, variance 2".
 const SIGMA_SET1: f64 = std::f64::consts::SQRT_2;
-/// Set 2 blur range: window 5..9 at set 1's window/sigma ratio 4 / sqrt 2.
-const SET2_BLUR: (f64, f64) = (5.0 / (2.0 * std::f64::consts::SQRT_2), 9.0 / (2.0 * std::f64::consts::SQRT_2));
+/// Set 2 blur range: a window of 5..9 pixels read as the ±2 sigma span (95 % of the
+/// mass), sigma = window / 4.
+const SET2_BLUR: (f64, f64) = (5.0 / 4.0, 9.0 / 4.0);
 /// Set 3 illumination: darkest/brightest gain ratio range of the radial fall-off.
 const SET3_DARKEST: (f64, f64) = (0.2, 0.4);
 
@@ -105,24 +111,46 @@ fn specs() -> Vec<SetSpec> {
         varying_blur: None,
         noise_sigma: 0.0,
         illumination: Illumination::None,
-        transforms: TransformRanges { model: Model::Affine, ..Default::default() },
+        transforms: TransformRanges {
+            model: Model::Affine,
+            ..Default::default()
+        },
         quantize: true,
         jpeg_quality: None,
         seed: 0,
     };
     vec![
-        SetSpec { set: 1, scene: Scene::Buildings, sigmas: (1..=6).map(f64::from).collect(), model: ForwardModel { seed: 31, ..base.clone() } },
+        SetSpec {
+            set: 1,
+            scene: Scene::Buildings,
+            sigmas: (1..=6).map(f64::from).collect(),
+            model: ForwardModel {
+                seed: 31,
+                ..base.clone()
+            },
+        },
         SetSpec {
             set: 2,
             scene: Scene::Buildings,
             sigmas: vec![1.0, 3.0, 6.0],
-            model: ForwardModel { psf: Psf::None, varying_blur: Some(SET2_BLUR), seed: 32, ..base.clone() },
+            model: ForwardModel {
+                psf: Psf::None,
+                varying_blur: Some(SET2_BLUR),
+                seed: 32,
+                ..base.clone()
+            },
         },
         SetSpec {
             set: 3,
             scene: Scene::Buildings,
             sigmas: vec![1.0, 3f64.sqrt(), 6.0],
-            model: ForwardModel { illumination: Illumination::RandomRadial { darkest: SET3_DARKEST }, seed: 33, ..base },
+            model: ForwardModel {
+                illumination: Illumination::RandomRadial {
+                    darkest: SET3_DARKEST,
+                },
+                seed: 33,
+                ..base
+            },
         },
     ]
 }
@@ -138,7 +166,12 @@ pub fn generate(out_dir: &Path) -> Result<(), String> {
         let hr_rel = format!("{set_dir}/hr.png");
         save_grey(root.join(&hr_rel), hr.view(), BitDepth::Sixteen).map_err(err("save hr"))?;
         for &sigma in &spec.sigmas {
-            let sim = ForwardModel { noise_sigma: sigma, ..spec.model.clone() }.simulate(hr.view()).map_err(err("simulate"))?;
+            let sim = ForwardModel {
+                noise_sigma: sigma,
+                ..spec.model.clone()
+            }
+            .simulate(hr.view())
+            .map_err(err("simulate"))?;
             let lvl_dir = format!("{set_dir}/sigma{sigma:.2}");
             std::fs::create_dir_all(root.join(&lvl_dir)).map_err(err("mkdir"))?;
             let mut frames = Vec::new();
@@ -150,7 +183,8 @@ pub fn generate(out_dir: &Path) -> Result<(), String> {
             let reference_gain = match &sim.truth[0].gain {
                 Some(g) => {
                     let rel = format!("{lvl_dir}/gain0.png");
-                    save_grey(root.join(&rel), g.mapv(|v| v * 255.0).view(), BitDepth::Sixteen).map_err(err("save gain"))?;
+                    save_grey(root.join(&rel), g.mapv(|v| v * 255.0).view(), BitDepth::Sixteen)
+                        .map_err(err("save gain"))?;
                     Some(rel)
                 }
                 None => None,
@@ -179,11 +213,17 @@ struct Row {
     sigma: f64,
     bicubic: f64,
     ideal: f64,
+    /// SR with true transforms, L1 + BTV.
+    ideal_btv: f64,
     /// (eps_ms, eps_re, frames dropped) for RANSAC, GD, phase.
     methods: Vec<(f64, f64, usize)>,
 }
 
-const METHODS: [(register::Method, &str); 3] = [(register::Method::Ransac, "RANSAC"), (register::Method::Gd, "GD"), (register::Method::Phase, "Proposed (phase)")];
+const METHODS: [(register::Method, &str); 3] = [
+    (register::Method::Ransac, "RANSAC"),
+    (register::Method::Gd, "GD"),
+    (register::Method::Phase, "Proposed (phase)"),
+];
 
 /// Thesis Table 3.3 (set 1): sigma, bicubic, ideal, RANSAC ms/re, GD ms/re, phase ms/re.
 const THESIS_TABLE_3_3: [[f64; 9]; 6] = [
@@ -206,29 +246,66 @@ fn inner(img: &Image) -> Image {
 
 fn eps_re(est: &Image, truth: &Image) -> Result<f64, String> {
     if est.dim() != truth.dim() {
-        return Err(format!("SR size {:?} differs from the truth {:?}", est.dim(), truth.dim()));
+        return Err(format!(
+            "SR size {:?} differs from the truth {:?}",
+            est.dim(),
+            truth.dim()
+        ));
     }
     rmse(inner(est).view(), inner(truth).view()).map_err(err("rmse"))
 }
 
 fn reconstruction_config(level: &Level) -> ReconstructionConfig {
     let psf = match level.varying_blur {
-        Some((lo, hi)) => Psf::Gaussian { sigma: 0.5 * (lo + hi) },
+        Some((lo, hi)) => Psf::Gaussian {
+            sigma: 0.5 * (lo + hi),
+        },
         None => level.psf,
     };
     ReconstructionConfig {
-        operator: OperatorConfig { scale: level.scale, psf, ..Default::default() },
+        operator: OperatorConfig {
+            scale: level.scale,
+            psf,
+            ..Default::default()
+        },
+        solver: Solver::Robust(RobustConfig {
+            iterations: SR_ITERATIONS,
+            ..Default::default()
+        }),
         illumination: level.reference_gain.is_some().then(Default::default),
         ..Default::default()
     }
 }
 
+/// The regularised option: robust L1 + bilateral TV, nonlinear CG.
+fn regularised(cfg: &ReconstructionConfig) -> ReconstructionConfig {
+    ReconstructionConfig {
+        solver: Solver::Robust(RobustConfig {
+            method: RobustMethod::ConjugateGradient,
+            iterations: SR_ITERATIONS,
+            btv: Some(BtvConfig::default()),
+            ..Default::default()
+        }),
+        ..*cfg
+    }
+}
+
 fn run_level(root: &Path, level: &Level) -> Result<Row, String> {
     let mut truth = load_grey(root.join(&level.hr)).map_err(err("load hr"))?;
-    let frames: Vec<Image> = level.frames.iter().map(|f| load_grey(root.join(f)).map_err(err("load frame"))).collect::<Result<_, _>>()?;
-    let truths: Vec<Transform> = level.transforms.iter().map(|m| Transform::from_matrix(*m).map_err(err("transform"))).collect::<Result<_, _>>()?;
+    let frames: Vec<Image> = level
+        .frames
+        .iter()
+        .map(|f| load_grey(root.join(f)).map_err(err("load frame")))
+        .collect::<Result<_, _>>()?;
+    let truths: Vec<Transform> = level
+        .transforms
+        .iter()
+        .map(|m| Transform::from_matrix(*m).map_err(err("transform")))
+        .collect::<Result<_, _>>()?;
     if let Some(g) = &level.reference_gain {
-        let gain = load_grey(root.join(g)).map_err(err("load gain"))?.mapv(|v| v / 255.0);
+        let gain = load_grey(root.join(g))
+            .map_err(err("load gain"))?
+            .mapv(|v| v / 255.0);
         let up = resize(gain.view(), level.scale, Interpolation::Bicubic).map_err(err("resize gain"))?;
         if up.dim() != truth.dim() {
             return Err("gain field does not match the HR grid".into());
@@ -237,13 +314,29 @@ fn run_level(root: &Path, level: &Level) -> Result<Row, String> {
     }
     let rcfg = reconstruction_config(level);
     let bic = srrecon::baseline::bicubic(frames[0].view(), level.scale).map_err(err("bicubic"))?;
-    let pcfg = PipelineConfig { reconstruction: rcfg, ..Default::default() };
-    let ideal = Pipeline::new(pcfg.clone()).run_with_transforms(&frames, &truths).map_err(err("SR ideal"))?;
+    let pcfg = PipelineConfig {
+        reconstruction: rcfg,
+        ..Default::default()
+    };
+    let ideal = Pipeline::new(pcfg.clone())
+        .run_with_transforms(&frames, &truths)
+        .map_err(err("SR ideal"))?;
+    let ideal_btv = Pipeline::new(PipelineConfig {
+        reconstruction: regularised(&rcfg),
+        ..pcfg.clone()
+    })
+    .run_with_transforms(&frames, &truths)
+    .map_err(err("SR ideal BTV"))?;
     let (lr_h, lr_w) = frames[0].dim();
     let mut methods = Vec::new();
     for (method, _) in METHODS {
         let reg = register::Config::new(method, Model::Affine);
-        let out = Pipeline::new(PipelineConfig { registration: reg.clone(), ..pcfg.clone() }).run_with_registrar(&frames, &reg).map_err(err("SR registered"))?;
+        let out = Pipeline::new(PipelineConfig {
+            registration: reg.clone(),
+            ..pcfg.clone()
+        })
+        .run_with_registrar(&frames, &reg)
+        .map_err(err("SR registered"))?;
         let (mut sum, mut n, mut failed) = (0.0, 0usize, 0usize);
         for (k, d) in out.frames.iter().enumerate().skip(1) {
             match &d.registration {
@@ -258,19 +351,37 @@ fn run_level(root: &Path, level: &Level) -> Result<Row, String> {
         let ms = if n > 0 { sum / n as f64 } else { f64::NAN };
         methods.push((ms, eps_re(&out.image, &truth)?, dropped));
     }
-    Ok(Row { sigma: level.sigma, bicubic: eps_re(&bic, &truth)?, ideal: eps_re(&ideal.image, &truth)?, methods })
+    Ok(Row {
+        sigma: level.sigma,
+        bicubic: eps_re(&bic, &truth)?,
+        ideal: eps_re(&ideal.image, &truth)?,
+        ideal_btv: eps_re(&ideal_btv.image, &truth)?,
+        methods,
+    })
 }
 
 fn table(rows: &[Row]) -> String {
-    let mut s = String::from("| σ | Bicubic ε_re | Ideal reg. ε_re | RANSAC ε_ms | RANSAC ε_re | GD ε_ms | GD ε_re | Phase ε_ms | Phase ε_re | ideal / bicubic | phase / ideal |\n|---|---|---|---|---|---|---|---|---|---|---|\n");
+    let mut s = String::from(
+        "| σ | Bicubic ε_re | Ideal reg. ε_re | RANSAC ε_ms | RANSAC ε_re | GD ε_ms | GD ε_re | Phase ε_ms | Phase ε_re | ideal / bicubic | phase / ideal | Ideal, L1+BTV ε_re | L1+BTV / bicubic |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|\n",
+    );
     for r in rows {
         s += &format!("| {:.2} | {:.3} | {:.3} |", r.sigma, r.bicubic, r.ideal);
         for (ms, re, dropped) in &r.methods {
-            let note = if *dropped > 0 { format!(" ({dropped} dropped)") } else { String::new() };
+            let note = if *dropped > 0 {
+                format!(" ({dropped} dropped)")
+            } else {
+                String::new()
+            };
             s += &format!(" {ms:.3} | {re:.3}{note} |");
         }
         let phase = r.methods.last().map_or(f64::NAN, |m| m.1);
-        s += &format!(" {:.2} | {:+.1} % |\n", r.ideal / r.bicubic, 100.0 * (phase / r.ideal - 1.0));
+        s += &format!(
+            " {:.2} | {:+.1} % | {:.3} | {:.2} |\n",
+            r.ideal / r.bicubic,
+            100.0 * (phase / r.ideal - 1.0),
+            r.ideal_btv,
+            r.ideal_btv / r.bicubic
+        );
     }
     s
 }
@@ -279,14 +390,16 @@ fn table(rows: &[Row]) -> String {
 /// writes the Markdown to `out_md` and returns it.
 pub fn tables(gen_dir: &Path, out_md: &Path) -> Result<String, String> {
     let root: PathBuf = gen_dir.join("superres");
-    let text = std::fs::read_to_string(root.join("manifest.json")).map_err(err("read superres manifest (run `cargo xtask datasets`)"))?;
+    let text = std::fs::read_to_string(root.join("manifest.json"))
+        .map_err(err("read superres manifest (run `cargo xtask datasets`)"))?;
     let manifest: Manifest = serde_json::from_str(&text).map_err(err("parse superres manifest"))?;
     let t0 = Instant::now();
     let mut md = String::from("# Multi-frame super-resolution (thesis ch 3.7.3, Table 3.3)\n\n");
     md += &format!(
         "Generated by `cargo xtask tables` from `cargo xtask datasets` (scene `{}`, HR {}x{}, {FRAMES} LR frames, \
-         magnification {SCALE}, affine motion). SR: `srrecon` robust L1 without regularisation (the thesis's setting for [34]), \
-         PSF of the set; registration: `register` affine, frame 0 the reference. ε_ms: mean shift error (eq 3.19, LR pixels, \
+         magnification {SCALE}, affine motion). SR: `srrecon` robust L1 without regularisation (the thesis's setting for [34]; \
+         steepest descent, {SR_ITERATIONS} iterations), PSF of the set (set 2: the mid-range sigma); last columns: the \
+         regularised option, L1 + bilateral TV (weight 0.01, window 2) by nonlinear CG; registration: `register` affine, frame 0 the reference. ε_ms: mean shift error (eq 3.19, LR pixels, \
          mean over frames 1–7); ε_re: RMSE (0..255) against the truth without a {EVAL_MARGIN}-pixel HR border. \
          \"dropped\": frames the pipeline left out (failed registration or outlying residual).\n\n",
         manifest.levels.first().map_or("?", |l| l.scene.as_str()),
@@ -294,25 +407,38 @@ pub fn tables(gen_dir: &Path, out_md: &Path) -> Result<String, String> {
         HR_DIM.0
     );
     for set in 1..=3u32 {
-        let rows: Vec<Row> = manifest.levels.iter().filter(|l| l.set == set).map(|l| run_level(&root, l)).collect::<Result<_, _>>()?;
+        let rows: Vec<Row> = manifest
+            .levels
+            .iter()
+            .filter(|l| l.set == set)
+            .map(|l| run_level(&root, l))
+            .collect::<Result<_, _>>()?;
         if rows.is_empty() {
             continue;
         }
         let title = match set {
             1 => "Set 1 — Gaussian blur (window 4, variance 2), noise σ 1–6 (Table 3.3 analogue)",
             2 => "Set 2 — smoothly varying blur (window 5–9)",
-            _ => "Set 3 — uniform blur, a different radial illumination per frame (noise variance 3 = σ 1.73), with illumination compensation",
+            _ => {
+                "Set 3 — uniform blur, a different radial illumination per frame (noise variance 3 = σ 1.73), with illumination compensation"
+            }
         };
         md += &format!("## {title}\n\n{}\n", table(&rows));
         if set == 1 {
             md += "Thesis Table 3.3 (its own scene and sizes):\n\n| σ | Bicubic ε_re | Ideal reg. ε_re | RANSAC ε_ms | RANSAC ε_re | GD ε_ms | GD ε_re | Proposed ε_ms | Proposed ε_re |\n|---|---|---|---|---|---|---|---|---|\n";
             for r in THESIS_TABLE_3_3 {
-                md += &format!("| {} | {} | {} | {} | {} | {} | {} | {} | {} |\n", r[0], r[1], r[2], r[3], r[4], r[5], r[6], r[7], r[8]);
+                md += &format!(
+                    "| {} | {} | {} | {} | {} | {} | {} | {} | {} |\n",
+                    r[0], r[1], r[2], r[3], r[4], r[5], r[6], r[7], r[8]
+                );
             }
             md += "\n";
         }
         if let Some((_, ms)) = THESIS_MS.iter().find(|(s, _)| *s == set) {
-            md += &format!("Thesis ε_ms on this set: GD {}, RANSAC {}, proposed {}.\n\n", ms[0], ms[1], ms[2]);
+            md += &format!(
+                "Thesis ε_ms on this set: GD {}, RANSAC {}, proposed {}.\n\n",
+                ms[0], ms[1], ms[2]
+            );
         }
     }
     md += &format!("Run time: {:.1} s.\n", t0.elapsed().as_secs_f64());

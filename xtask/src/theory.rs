@@ -135,7 +135,7 @@ fn plot(path: &Path, curves: &[Curves]) -> Result<(), String> {
     for (col, set) in curves.chunks(3).enumerate() {
         let Some(first) = set.first() else { continue };
         let title = format!(
-            "({}) omega0 = {}, sigma = {}",
+            "({}) w0 = {}, sigma = {} (solid: eq 3.9, dashed: simulated)",
             ['a', 'b'][col % 2],
             first.omega0,
             first.sigma
@@ -149,7 +149,7 @@ fn plot(path: &Path, curves: &[Curves]) -> Result<(), String> {
             .max(1e-3)
             * 1.1;
         let mut chart = ChartBuilder::on(&panels[col])
-            .caption(format!("{title}: error over shift"), ("sans-serif", 22))
+            .caption(format!("{title}: error over shift"), ("sans-serif", 19))
             .margin(12)
             .x_label_area_size(40)
             .y_label_area_size(60)
@@ -196,7 +196,7 @@ fn plot(path: &Path, curves: &[Curves]) -> Result<(), String> {
             .fold(LOG_FLOOR, f64::max)
             * 2.0;
         let mut chart = ChartBuilder::on(&panels[2 + col])
-            .caption(format!("{title}: error over iterations"), ("sans-serif", 22))
+            .caption(format!("{title}: error over iterations"), ("sans-serif", 19))
             .margin(12)
             .x_label_area_size(40)
             .y_label_area_size(60)

@@ -118,7 +118,12 @@ fn plan(args: &DegradeArgs) -> CliResult<Plan> {
 }
 
 /// Degrades one channel. `seed` differs per channel so noise is independent.
-fn degrade_channel(img: ArrayView2<'_, f32>, args: &DegradeArgs, plan: &Plan, seed: u64) -> imaging::Result<Image> {
+fn degrade_channel(
+    img: ArrayView2<'_, f32>,
+    args: &DegradeArgs,
+    plan: &Plan,
+    seed: u64,
+) -> imaging::Result<Image> {
     let mut cur: Image = img.to_owned();
     if let Some(h) = &plan.transform {
         // x_out = H x_in, so out(y) = in(H^-1 y)
@@ -164,8 +169,13 @@ pub fn run(args: &DegradeArgs) -> CliResult<()> {
     } else {
         (0..3)
             .map(|c| {
-                degrade_channel(input.index_axis(Axis(2), c), args, &plan, args.seed.wrapping_add(c as u64))
-                    .map_err(|e| CliError::input("degrade", e))
+                degrade_channel(
+                    input.index_axis(Axis(2), c),
+                    args,
+                    &plan,
+                    args.seed.wrapping_add(c as u64),
+                )
+                .map_err(|e| CliError::input("degrade", e))
             })
             .collect::<CliResult<_>>()?
     };

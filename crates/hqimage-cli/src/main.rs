@@ -7,7 +7,9 @@
 mod degrade;
 mod error;
 mod output;
+mod progress;
 mod register_cmd;
+mod superres_cmd;
 
 use clap::{Parser, Subcommand};
 
@@ -27,6 +29,8 @@ enum Command {
     Degrade(degrade::DegradeArgs),
     /// Register two images: print H with x_mov = H x_ref.
     Register(register_cmd::RegisterArgs),
+    /// Multi-frame super-resolution of a burst of frames.
+    Superres(superres_cmd::SuperresArgs),
 }
 
 fn main() {
@@ -34,6 +38,7 @@ fn main() {
     let result: Result<(), CliError> = match &cli.command {
         Command::Degrade(a) => degrade::run(a),
         Command::Register(a) => register_cmd::run(a),
+        Command::Superres(a) => superres_cmd::run(a),
     };
     if let Err(e) = result {
         eprintln!("hqimage: {e}");

@@ -49,9 +49,10 @@ fn load(path: &std::path::Path) -> CliResult<ColorImage> {
 fn classify(e: register::Error) -> CliError {
     use register::Error as E;
     match e {
-        E::SizeMismatch { .. } | E::TooSmall { .. } | E::UnsupportedModel { .. } | E::InvalidParameter { .. } => {
-            CliError::input("bad input", e)
-        }
+        E::SizeMismatch { .. }
+        | E::TooSmall { .. }
+        | E::UnsupportedModel { .. }
+        | E::InvalidParameter { .. } => CliError::input("bad input", e),
         other => CliError::processing("registration failed", other),
     }
 }
@@ -72,17 +73,25 @@ pub fn run(args: &RegisterArgs) -> CliResult<()> {
     let grey = |c: &ColorImage| imaging::image::to_grey(c.view()).map_err(|e| CliError::input("image", e));
     let (r, m) = (grey(&rc)?, grey(&mc)?);
     let cfg = Config::new(args.method, args.model);
+    let pb = crate::progress::spinner(&format!("registering ({}, {})", args.method.name(), args.model));
     let t0 = Instant::now();
-    let reg = register::register(r.view(), m.view(), &cfg).map_err(classify)?;
+    let reg = register::register(r.view(), m.view(), &cfg);
     let time_ms = t0.elapsed().as_secs_f64() * 1e3;
+    pb.finish_and_clear();
+    let reg = reg.map_err(classify)?;
     let h = reg.transform;
     if let Some(out) = &args.warped {
         let (rows, cols) = r.dim();
         let channels = mc.dim().2;
         let mut warped = Array3::zeros((rows, cols, channels));
         for c in 0..channels {
-            let w = warp(mc.index_axis(Axis(2), c), &h, (rows, cols), &WarpOptions::default())
-                .map_err(|e| CliError::processing("warp", e))?;
+            let w = warp(
+                mc.index_axis(Axis(2), c),
+                &h,
+                (rows, cols),
+                &WarpOptions::default(),
+            )
+            .map_err(|e| CliError::processing("warp", e))?;
             warped.index_axis_mut(Axis(2), c).assign(&w.image);
         }
         write_atomic(out, |tmp| {
@@ -102,7 +111,13 @@ pub fn run(args: &RegisterArgs) -> CliResult<()> {
         });
         println!("{v}");
     } else {
-        println!("model {} method {} ({} iterations, {:.1} ms)", args.model, args.method.name(), reg.iterations, time_ms);
+        println!(
+            "model {} method {} ({} iterations, {:.1} ms)",
+            args.model,
+            args.method.name(),
+            reg.iterations,
+            time_ms
+        );
         for row in m {
             println!("{:>14.8} {:>14.8} {:>14.8}", row[0], row[1], row[2]);
         }

@@ -33,14 +33,27 @@ fn degrade_writes_the_decimated_image() {
     let st = bin()
         .arg("degrade")
         .args([input.to_str().unwrap(), out.to_str().unwrap()])
-        .args(["--blur", "1.0", "--decimate", "2", "--noise", "2", "--illum", "0.5", "--grey"])
+        .args([
+            "--blur",
+            "1.0",
+            "--decimate",
+            "2",
+            "--noise",
+            "2",
+            "--illum",
+            "0.5",
+            "--grey",
+        ])
         .status()
         .unwrap();
     assert!(st.success());
     let img = imaging::io::load_grey(&out).unwrap();
     assert_eq!(img.dim(), (30, 40));
     // no temporary file is left behind
-    let names: Vec<_> = std::fs::read_dir(&d).unwrap().map(|e| e.unwrap().file_name()).collect();
+    let names: Vec<_> = std::fs::read_dir(&d)
+        .unwrap()
+        .map(|e| e.unwrap().file_name())
+        .collect();
     assert_eq!(names.len(), 2, "{names:?}");
 }
 
@@ -60,7 +73,13 @@ fn degrade_refuses_to_overwrite_without_force() {
     assert_eq!(std::fs::read(&out).unwrap(), b"keep me");
     let st = bin()
         .arg("degrade")
-        .args([input.to_str().unwrap(), out.to_str().unwrap(), "--noise", "3", "--force"])
+        .args([
+            input.to_str().unwrap(),
+            out.to_str().unwrap(),
+            "--noise",
+            "3",
+            "--force",
+        ])
         .status()
         .unwrap();
     assert!(st.success());
@@ -87,13 +106,36 @@ fn bad_usage_and_unreadable_input_exit_2() {
     let input = photo(&d);
     let out = d.join("o.png");
     for args in [
-        vec![d.join("missing.png").to_str().unwrap().to_string(), out.to_str().unwrap().to_string()],
-        vec![input.to_str().unwrap().to_string(), out.to_str().unwrap().to_string(), "--decimate".into(), "-1".into()],
-        vec![input.to_str().unwrap().to_string(), out.to_str().unwrap().to_string(), "--jpeg".into(), "0".into()],
-        vec![input.to_str().unwrap().to_string(), out.to_str().unwrap().to_string(), "--transform".into(), "1,2,3".into()],
+        vec![
+            d.join("missing.png").to_str().unwrap().to_string(),
+            out.to_str().unwrap().to_string(),
+        ],
+        vec![
+            input.to_str().unwrap().to_string(),
+            out.to_str().unwrap().to_string(),
+            "--decimate".into(),
+            "-1".into(),
+        ],
+        vec![
+            input.to_str().unwrap().to_string(),
+            out.to_str().unwrap().to_string(),
+            "--jpeg".into(),
+            "0".into(),
+        ],
+        vec![
+            input.to_str().unwrap().to_string(),
+            out.to_str().unwrap().to_string(),
+            "--transform".into(),
+            "1,2,3".into(),
+        ],
     ] {
         let o = bin().arg("degrade").args(&args).output().unwrap();
-        assert_eq!(o.status.code(), Some(2), "{args:?}: {}", String::from_utf8_lossy(&o.stderr));
+        assert_eq!(
+            o.status.code(),
+            Some(2),
+            "{args:?}: {}",
+            String::from_utf8_lossy(&o.stderr)
+        );
         assert!(!out.exists());
     }
     let o = bin().arg("no-such-command").output().unwrap();

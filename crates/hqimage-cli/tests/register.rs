@@ -24,7 +24,9 @@ fn pair(dir: &Path, h: &Transform) -> (PathBuf, PathBuf) {
     let crop = |t: &Transform| {
         // view(x) = scene(t x + 32): a 128x128 window well inside the scene
         let m = Transform::translation(32.0, 32.0).compose(t);
-        warp(scene.view(), &m, (128, 128), &WarpOptions::default()).unwrap().image
+        warp(scene.view(), &m, (128, 128), &WarpOptions::default())
+            .unwrap()
+            .image
     };
     let r = crop(&Transform::identity());
     let m = crop(&h.inverse().unwrap());
@@ -41,7 +43,13 @@ fn json_has_the_contract_keys_and_the_true_matrix() {
     let (r, m) = pair(&d, &truth);
     let warped = d.join("warped.png");
     let o = bin()
-        .args(["register", r.to_str().unwrap(), m.to_str().unwrap(), "--json", "--warped"])
+        .args([
+            "register",
+            r.to_str().unwrap(),
+            m.to_str().unwrap(),
+            "--json",
+            "--warped",
+        ])
         .arg(&warped)
         .output()
         .unwrap();
@@ -69,18 +77,36 @@ fn exit_codes() {
     let d = scratch("codes");
     let (r, m) = pair(&d, &Transform::translation(1.0, 0.5));
     let small = d.join("small.png");
-    imaging::io::save_grey(&small, imaging::Image::from_elem((64, 40), 9.0).view(), imaging::io::BitDepth::Eight)
-        .unwrap();
+    imaging::io::save_grey(
+        &small,
+        imaging::Image::from_elem((64, 40), 9.0).view(),
+        imaging::io::BitDepth::Eight,
+    )
+    .unwrap();
     let flat = d.join("flat.png");
-    imaging::io::save_grey(&flat, imaging::Image::from_elem((128, 128), 90.0).view(), imaging::io::BitDepth::Eight)
-        .unwrap();
+    imaging::io::save_grey(
+        &flat,
+        imaging::Image::from_elem((128, 128), 90.0).view(),
+        imaging::io::BitDepth::Eight,
+    )
+    .unwrap();
     let code = |args: &[&Path], extra: &[&str]| {
-        bin().arg("register").args(args).args(extra).output().unwrap().status.code()
+        bin()
+            .arg("register")
+            .args(args)
+            .args(extra)
+            .output()
+            .unwrap()
+            .status
+            .code()
     };
     // unreadable input, size mismatch, a method that cannot do the model: usage (2)
     assert_eq!(code(&[&r, &d.join("missing.png")], &[]), Some(2));
     assert_eq!(code(&[&r, &small], &[]), Some(2));
-    assert_eq!(code(&[&r, &m], &["--method", "fmt", "--model", "affine"]), Some(2));
+    assert_eq!(
+        code(&[&r, &m], &["--method", "fmt", "--model", "affine"]),
+        Some(2)
+    );
     assert_eq!(code(&[&r, &m], &["--model", "bogus"]), Some(2));
     // a constant image cannot be registered: processing failure (1)
     assert_eq!(code(&[&r, &flat], &[]), Some(1));

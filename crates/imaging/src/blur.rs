@@ -218,7 +218,7 @@ pub(crate) fn reflect_index(i: isize, n: usize) -> usize {
 }
 
 fn check_kernel(k: &[f32], name: &'static str) -> Result<()> {
-    if k.len() % 2 == 0 {
+    if k.len().is_multiple_of(2) {
         return Err(Error::InvalidParameter {
             name,
             value: k.len() as f64,

@@ -193,9 +193,7 @@ impl Transform {
         let model = match model {
             Some(declared) if declared >= natural => declared,
             Some(_) => {
-                return Err(Error::DegenerateTransform(
-                    "matrix is not of the declared model",
-                ));
+                return Err(Error::DegenerateTransform("matrix is not of the declared model"));
             }
             None => natural,
         };
@@ -242,8 +240,7 @@ impl Transform {
     /// Determinant of the matrix.
     pub fn det(&self) -> f64 {
         let m = &self.m;
-        m[0][0] * (m[1][1] * m[2][2] - m[1][2] * m[2][1])
-            - m[0][1] * (m[1][0] * m[2][2] - m[1][2] * m[2][0])
+        m[0][0] * (m[1][1] * m[2][2] - m[1][2] * m[2][1]) - m[0][1] * (m[1][0] * m[2][2] - m[1][2] * m[2][0])
             + m[0][2] * (m[1][0] * m[2][1] - m[1][1] * m[2][0])
     }
 
@@ -353,9 +350,7 @@ impl Transform {
     /// coordinates with `scale` = the magnification.
     pub fn rescaled(&self, scale: f64) -> Result<Transform> {
         let a = Transform::resampling(scale)?;
-        Ok(a.compose(self)
-            .compose(&a.inverse()?)
-            .generalised_to(self.model))
+        Ok(a.compose(self).compose(&a.inverse()?).generalised_to(self.model))
     }
 }
 
@@ -385,8 +380,8 @@ mod tests {
 
     #[test]
     fn inverse_round_trip_projective() {
-        let h = Transform::from_matrix([[1.02, 0.01, 1.25], [-0.015, 0.99, 2.5], [2e-5, -1.5e-5, 1.0]])
-            .unwrap();
+        let h =
+            Transform::from_matrix([[1.02, 0.01, 1.25], [-0.015, 0.99, 2.5], [2e-5, -1.5e-5, 1.0]]).unwrap();
         let hi = h.inverse().unwrap();
         for &(x, y) in &[(0.0, 0.0), (100.0, 50.0), (-20.0, 300.0)] {
             let (u, v) = h.apply(x, y).unwrap();
@@ -398,7 +393,13 @@ mod tests {
     fn singular_and_nonfinite_rejected() {
         assert!(Transform::from_matrix([[1.0, 2.0, 0.0], [2.0, 4.0, 0.0], [0.0, 0.0, 1.0]]).is_err());
         assert!(Transform::from_matrix([[f64::NAN, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]).is_err());
-        assert!(Transform::with_model(*Transform::affine(1.0, 0.1, 0.0, 1.0, 0.0, 0.0).matrix(), Model::Similarity).is_err());
+        assert!(
+            Transform::with_model(
+                *Transform::affine(1.0, 0.1, 0.0, 1.0, 0.0, 0.0).matrix(),
+                Model::Similarity
+            )
+            .is_err()
+        );
         assert!(Transform::resampling(0.0).is_err());
     }
 

@@ -28,10 +28,13 @@
 //!
 //! ```
 //! use imaging::io::{decode_grey, encode_grey, BitDepth, FileFormat};
+//! # fn main() -> imaging::Result<()> {
 //! let img = ndarray::Array2::from_shape_fn((8, 8), |(y, x)| (x * 30 + y) as f32 + 0.25);
-//! let png = encode_grey(img.view(), FileFormat::Png, BitDepth::Sixteen).unwrap();
-//! let back = decode_grey(&png).unwrap();
+//! let png = encode_grey(img.view(), FileFormat::Png, BitDepth::Sixteen)?;
+//! let back = decode_grey(&png)?;
 //! assert!((back[[3, 5]] - img[[3, 5]]).abs() < 0.002);
+//! # Ok(())
+//! # }
 //! ```
 
 use std::io::Cursor;

@@ -28,10 +28,14 @@
 //!
 //! ```
 //! use imaging::metrics::{psnr, rmse};
+//! # fn main() -> imaging::Result<()> {
 //! let a = ndarray::Array2::<f32>::from_elem((4, 4), 10.0);
 //! let b = a.mapv(|v| v + 2.0);
-//! assert!((rmse(a.view(), b.view()).unwrap() - 2.0).abs() < 1e-12);
-//! assert!((psnr(a.view(), b.view(), 255.0).unwrap() - 20.0 * (255.0f64 / 2.0).log10()).abs() < 1e-9);
+//! assert!((rmse(a.view(), b.view())? - 2.0).abs() < 1e-12);
+//! let expected = 20.0 * (255.0f64 / 2.0).log10();
+//! assert!((psnr(a.view(), b.view(), 255.0)? - expected).abs() < 1e-9);
+//! # Ok(())
+//! # }
 //! ```
 
 use ndarray::{Array2, ArrayView2, Axis, Zip};

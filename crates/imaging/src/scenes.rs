@@ -34,7 +34,7 @@
 //! sub-pixel accuracy. Continuous fields are band-limited by construction (no noise
 //! octave above 0.35 cycles/pixel, sinusoids below 0.16 cycles/pixel) and sampled at
 //! pixel centres, or supersampled where they contain edges (checkerboard). A faint
-//! fine-grain texture (a few grey levels) and a slow shading field are laid over the
+//! fine-grain texture (standard deviation 2.5–4 grey levels) and a slow shading field are laid over the
 //! man-made scenes so that no region is perfectly flat. Values are clamped to `0..=255`;
 //! every scene spans most of that range.
 //!
@@ -45,11 +45,14 @@
 //!
 //! ```
 //! use imaging::scenes::{render, Scene};
-//! let a = render(Scene::Buildings, (64, 80), 7).unwrap();
-//! let b = render(Scene::Buildings, (64, 80), 7).unwrap();
+//! # fn main() -> imaging::Result<()> {
+//! let a = render(Scene::Buildings, (64, 80), 7)?;
+//! let b = render(Scene::Buildings, (64, 80), 7)?;
 //! assert_eq!(a, b);
 //! assert_eq!(a.dim(), (64, 80));
 //! assert!(a.iter().all(|v| (0.0..=255.0).contains(v)));
+//! # Ok(())
+//! # }
 //! ```
 
 mod buildings;
@@ -319,7 +322,7 @@ mod tests {
     use super::*;
 
     /// Mean gradient magnitude (central differences) and standard deviation.
-    pub(super) fn texture_stats(img: &Image) -> (f64, f64) {
+    fn texture_stats(img: &Image) -> (f64, f64) {
         let (h, w) = img.dim();
         let mut g = 0.0;
         for y in 1..h - 1 {
@@ -336,7 +339,7 @@ mod tests {
     }
 
     /// Fraction of the 16x16 blocks whose standard deviation is below 2 grey levels.
-    pub(super) fn flat_block_fraction(img: &Image) -> f64 {
+    fn flat_block_fraction(img: &Image) -> f64 {
         let (h, w) = img.dim();
         let (mut flat, mut total) = (0usize, 0usize);
         for by in (0..h - 15).step_by(16) {
@@ -374,6 +377,18 @@ mod tests {
     }
 
     #[test]
+    fn render_does_not_depend_on_the_thread_count() {
+        let in_pool = |threads: usize| {
+            rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .unwrap()
+                .install(|| render(Scene::Mixed, (80, 72), 11).unwrap())
+        };
+        assert_eq!(in_pool(1), in_pool(3));
+    }
+
+    #[test]
     fn same_seed_gives_different_scenes() {
         let a = render(Scene::Texture, (64, 64), 5).unwrap();
         let b = render(Scene::Foliage, (64, 64), 5).unwrap();
@@ -383,14 +398,13 @@ mod tests {
     #[test]
     fn every_scene_is_rich_in_texture_and_in_range() {
         for scene in Scene::ALL {
-            for (dim, seed) in [((128, 128), 1u64), ((160, 200), 2)] {
+            for (dim, seed) in [((128, 128), 1u64), ((160, 200), 2), ((256, 256), 3)] {
                 let img = render(scene, dim, seed).unwrap();
                 assert_eq!(img.dim(), dim);
                 assert!(img.iter().all(|v| (0.0..=255.0).contains(v)), "{scene}");
                 let (grad, std) = texture_stats(&img);
                 let flat = flat_block_fraction(&img);
-                eprintln!("STATS {scene} {dim:?} grad {grad:.2} std {std:.1} flat {flat:.3}");
-                assert!(grad > 3.0, "{scene} {dim:?}: mean gradient {grad}");
+                assert!(grad > 5.0, "{scene} {dim:?}: mean gradient {grad}");
                 assert!(std > 25.0, "{scene} {dim:?}: std {std}");
                 assert!(flat < 0.05, "{scene} {dim:?}: {flat} of the blocks are flat");
                 let (lo, hi) = img
@@ -434,74 +448,5 @@ mod tests {
         }
         assert!("fog".parse::<Scene>().is_err());
         assert_eq!("TEXT".parse::<Scene>().unwrap(), Scene::Text);
-    }
-}
-#[cfg(test)]
-mod sweep_tmp {
-    #[test]
-    #[ignore]
-    fn sweep() {
-        for scene in super::Scene::ALL {
-            let (mut g, mut s, mut f) = (f64::MAX, f64::MAX, 0.0f64);
-            for seed in 0..25u64 {
-                for dim in [(128usize, 128usize), (256, 256), (64, 200), (16, 16), (40, 17)] {
-                    let img = super::render(scene, dim, seed).unwrap();
-                    let (a, b) = super::tests::texture_stats(&img);
-                    let c = super::tests::flat_block_fraction(&img);
-                    g = g.min(a); s = s.min(b); f = f.max(c);
-                    if c > 0.05 { eprintln!("FLAT {scene} {dim:?} seed {seed} {c:.3}"); if seed < 25 { crate::io::save_grey(format!("/tmp/flat_{scene}_{seed}_{}.png", dim.1), img.view(), crate::io::BitDepth::Eight).unwrap(); } }
-                }
-            }
-            eprintln!("SWEEP {scene} min grad {g:.2} min std {s:.1} max flat {f:.3}");
-        }
-    }
-}
-#[cfg(test)]
-mod fbmstd_tmp {
-    #[test]
-    #[ignore]
-    fn fbm_std() {
-        for (base, oct) in [(1.0/16.0, 3usize), (1.0/8.0, 2), (1.0/70.0, 6), (1.0, 1)] {
-            let f = super::noise::Fbm::band_limited(base, oct, 0.35, 3);
-            let mut s = 0.0; let mut s2 = 0.0; let n = 400*400;
-            for y in 0..400 { for x in 0..400 { let v = f.at(x as f64 * 1.37, y as f64 * 1.37); s += v; s2 += v*v; } }
-            let m = s / n as f64;
-            eprintln!("FBM base {base} oct {} std {:.3}", f.octaves, (s2 / n as f64 - m*m).sqrt());
-        }
-    }
-}
-#[cfg(test)]
-mod where_tmp {
-    #[test]
-    #[ignore]
-    fn where_flat() {
-        let img = super::render(super::Scene::Text, (512, 512), 3).unwrap();
-        for by in (0..497).step_by(16) { for bx in (0..497).step_by(16) {
-            let b = img.slice(ndarray::s![by..by+16, bx..bx+16]);
-            let n = 256.0; let m = b.iter().map(|&v| v as f64).sum::<f64>()/n;
-            let sd = (b.iter().map(|&v| (v as f64 - m).powi(2)).sum::<f64>()/n).sqrt();
-            if sd < 2.0 { eprintln!("BLOCK x{bx} y{by} mean {m:.1} sd {sd:.2}"); }
-        }}
-    }
-}
-#[cfg(test)]
-mod grainstd_tmp {
-    #[test]
-    #[ignore]
-    fn grain_std() {
-        let mut d = super::dice::Dice::new(1, 2);
-        let g = super::raster::Grain::new(1.0, 0.0, 3.0, &mut d);
-        let mut img = crate::image::Image::zeros((512, 512));
-        g.apply(&mut img);
-        let (mut sum, mut cnt, mut minsd) = (0.0, 0, f64::MAX);
-        for by in (0..497).step_by(16) { for bx in (0..497).step_by(16) {
-            let b = img.slice(ndarray::s![by..by+16, bx..bx+16]);
-            let n = 256.0; let m = b.iter().map(|&v| v as f64).sum::<f64>()/n;
-            let sd = (b.iter().map(|&v| (v as f64 - m).powi(2)).sum::<f64>()/n).sqrt();
-            sum += sd; cnt += 1; minsd = minsd.min(sd);
-        }}
-        let n = img.len() as f64; let m = img.iter().map(|&v| v as f64).sum::<f64>()/n;
-        let sd = (img.iter().map(|&v| (v as f64 - m).powi(2)).sum::<f64>()/n).sqrt();
-        eprintln!("GRAIN global sd {sd:.2} mean block sd {:.2} min block sd {minsd:.2}", sum / cnt as f64);
     }
 }

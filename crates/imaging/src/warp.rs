@@ -187,10 +187,17 @@ pub fn sample(src: &ArrayView2<'_, f32>, x: f64, y: f64, interp: Interpolation, 
 /// let out = warp(img.view(), &Transform::translation(1.0, 0.0), (8, 8), &WarpOptions::default()).unwrap();
 /// assert!((out.image[[3, 3]] - 255.0).abs() < 1e-3);
 /// ```
-pub fn warp(src: ArrayView2<'_, f32>, h: &Transform, out_dim: (usize, usize), opts: &WarpOptions) -> Result<Warped> {
+pub fn warp(
+    src: ArrayView2<'_, f32>,
+    h: &Transform,
+    out_dim: (usize, usize),
+    opts: &WarpOptions,
+) -> Result<Warped> {
     validate(src, "warp source")?;
     if out_dim.0 == 0 || out_dim.1 == 0 {
-        return Err(Error::Empty { what: "warp output size" });
+        return Err(Error::Empty {
+            what: "warp output size",
+        });
     }
     let (sh, sw) = src.dim();
     let (xmax, ymax) = ((sw - 1) as f64, (sh - 1) as f64);
@@ -201,7 +208,9 @@ pub fn warp(src: ArrayView2<'_, f32>, h: &Transform, out_dim: (usize, usize), op
     let mut image = Image::zeros(out_dim);
     let mut mask = Array2::from_elem(if opts.mask { out_dim } else { (0, 0) }, false);
     let rows_img = image.axis_iter_mut(Axis(0)).into_par_iter();
-    let fill_row = |y: usize, row: &mut ndarray::ArrayViewMut1<'_, f32>, mut mrow: Option<ndarray::ArrayViewMut1<'_, bool>>| {
+    let fill_row = |y: usize,
+                    row: &mut ndarray::ArrayViewMut1<'_, f32>,
+                    mut mrow: Option<ndarray::ArrayViewMut1<'_, bool>>| {
         for (x, v) in row.iter_mut().enumerate() {
             match h.try_apply(x as f64, y as f64) {
                 Some((u, w)) => {
@@ -256,8 +265,15 @@ mod tests {
         // so warping moving by H = translation(3, -2) puts the impulse at (7, 9).
         let mut mov = Image::zeros((20, 20));
         mov[[7, 10]] = 255.0;
-        for interp in [Interpolation::Nearest, Interpolation::Bilinear, Interpolation::Bicubic] {
-            let opts = WarpOptions { interpolation: interp, ..Default::default() };
+        for interp in [
+            Interpolation::Nearest,
+            Interpolation::Bilinear,
+            Interpolation::Bicubic,
+        ] {
+            let opts = WarpOptions {
+                interpolation: interp,
+                ..Default::default()
+            };
             let out = warp(mov.view(), &Transform::translation(3.0, -2.0), (20, 20), &opts).unwrap();
             let (mut best, mut at) = (f32::MIN, (0, 0));
             for ((y, x), &v) in out.image.indexed_iter() {
@@ -275,7 +291,10 @@ mod tests {
     fn warp_round_trip_recovers_image_inside_valid_region() {
         let img = smooth(96, 96);
         let h = Transform::affine(1.03, 0.04, -0.03, 0.98, 2.3, -1.7).about_point(48.0, 48.0);
-        let opts = WarpOptions { mask: true, ..Default::default() };
+        let opts = WarpOptions {
+            mask: true,
+            ..Default::default()
+        };
         let fwd = warp(img.view(), &h, (96, 96), &opts).unwrap();
         let back = warp(fwd.image.view(), &h.inverse().unwrap(), (96, 96), &opts).unwrap();
         let mask = back.mask.unwrap();
@@ -300,7 +319,11 @@ mod tests {
     #[test]
     fn mask_marks_pixels_that_mapped_inside() {
         let img = smooth(10, 10);
-        let opts = WarpOptions { mask: true, border: Border::Constant(0.0), ..Default::default() };
+        let opts = WarpOptions {
+            mask: true,
+            border: Border::Constant(0.0),
+            ..Default::default()
+        };
         let out = warp(img.view(), &Transform::translation(5.0, 0.0), (10, 10), &opts).unwrap();
         let m = out.mask.unwrap();
         assert!(m[[0, 4]] && !m[[0, 5]]);
@@ -320,6 +343,14 @@ mod tests {
         let e = Image::zeros((0, 0));
         assert!(warp(e.view(), &Transform::identity(), (4, 4), &WarpOptions::default()).is_err());
         let img = smooth(4, 4);
-        assert!(warp(img.view(), &Transform::identity(), (0, 4), &WarpOptions::default()).is_err());
+        assert!(
+            warp(
+                img.view(),
+                &Transform::identity(),
+                (0, 4),
+                &WarpOptions::default()
+            )
+            .is_err()
+        );
     }
 }

@@ -8,6 +8,11 @@
 //! * FFT: padded to 540 x 540; one forward transform 5 N log2 N = 26.5 MFLOP, and per
 //!   filter a product (1.7 MFLOP) and an inverse (25.8 MFLOP): 249 MFLOP per call.
 //!
+//! Measured 2026-12-13 on the shared 2-core development machine (AVX2), load average
+//! 3.6-5.6 from other jobs during the run: median 25.1 ms separable, 26.5 ms FFT per
+//! call; CPU time per call (both threads, from /proc, load-independent) 15-18 ms
+//! separable and 17 ms FFT, i.e. about 8-9 ms wall on an idle machine, 14-16 GFLOP/s.
+//!
 //! Run: `cargo bench -p localphase`.
 
 use std::hint::black_box;

@@ -1,7 +1,9 @@
 //! Filter banks: a set of Gabor filters applied to one image, sharing work.
 //!
-//! Two convolution paths, both with reflect borders (see [`crate::border`]) and both
-//! giving the convolution with the sampled kernel of [`GaborParams::kernel`]:
+//! Two convolution paths, both giving the convolution `s(x) = sum_u i(x - u) g(u)` with
+//! the sampled kernel of [`GaborParams::kernel`], and both extending the image by
+//! **reflection about the edge pixel centres** (`-1 -> 1`, `w -> w - 2`, the
+//! `Border::Reflect` of `imaging::warp`; repeated when a kernel is wider than the image):
 //!
 //! * **separable** ([`ConvolutionPath::Separable`]) for filters whose envelope is aligned
 //!   with the image axes and whose frequency lies on an axis (`(wx, 0)`, `(0, wy)`; also
@@ -10,10 +12,14 @@
 //!   of all `(0, wy)` filters of one width is computed once. Cost per pixel and filter
 //!   about `12 R + 4` FLOPs (`R` the radius, e.g. 148 at `sigma = 4`).
 //! * **FFT** ([`ConvolutionPath::Fft`]) for everything else: one forward transform of
-//!   the reflect-padded image per call, then one product and one inverse per filter
-//!   (see [`crate::fftconv`] for padding and cost). Kernel spectra are cached per image
-//!   size, so repeated calls on equal-sized images (iterative registration) pay only
-//!   the transforms.
+//!   the reflect-padded image per call, then one product and one inverse per filter.
+//!   The image (minus its mean, for single-precision accuracy; the mean's response is
+//!   added back) is padded by at least the largest kernel radius on every side, to a
+//!   size whose prime factors are 2, 3 and 5, so the circular convolution equals the
+//!   linear one over the image: no wrap-around. Cost: `5 N log2 N` FLOPs per 2-D
+//!   transform of `N` padded pixels, 6 per pixel for a product. Kernel spectra are
+//!   cached for the last four image sizes, so repeated calls on equal-sized images
+//!   (iterative registration) pay only the transforms.
 //!
 //! [`PathChoice::Auto`] (default) takes the separable path when a filter allows it and
 //! its radius is at most [`BankOptions::max_separable_radius`], else FFT.
@@ -73,9 +79,10 @@ pub struct BankOptions {
     pub truncate: f64,
     /// Path selection. Default [`PathChoice::Auto`].
     pub path: PathChoice,
-    /// Largest kernel radius (pixels) that [`PathChoice::Auto`] runs separable. Default 40:
-    /// measured on 512 x 512 (see `benches/bank.rs`), the separable path is faster up to
-    /// about `sigma = 13` at `truncate = 3`.
+    /// Largest kernel radius (pixels) that [`PathChoice::Auto`] runs separable. Default 14:
+    /// measured for 8 filters on 512 x 512 (CPU time per call on the 2-core development
+    /// machine), the separable path costs 15.3 ms at radius 12 (`sigma = 4`) against 16.7 ms
+    /// for FFT, and 20.7 ms against 18.0 ms at radius 18 (`sigma = 6`).
     pub max_separable_radius: usize,
 }
 
@@ -84,7 +91,7 @@ impl Default for BankOptions {
         Self {
             truncate: 3.0,
             path: PathChoice::Auto,
-            max_separable_radius: 40,
+            max_separable_radius: 14,
         }
     }
 }
@@ -105,6 +112,10 @@ impl FlopCount {
         self.separable + self.fft
     }
 }
+
+/// Image sizes whose kernel spectra a bank keeps (least recently used dropped first):
+/// enough for a coarse-to-fine pyramid of a few levels without rebuilding.
+const FFT_CACHE_SIZES: usize = 4;
 
 /// The FFT engine, the image spectrum and the subtracted image mean of one call.
 type PreparedFft = (Arc<FftEngine>, Vec<Complex32>, f32);
@@ -127,7 +138,7 @@ pub struct GaborBank {
     row_kernels: Vec<SymKernel>,
     fft_kernels: Vec<Array2<Complex32>>,
     fft_radius: (usize, usize),
-    fft_cache: Mutex<Option<Arc<FftEngine>>>,
+    fft_cache: Mutex<Vec<Arc<FftEngine>>>,
 }
 
 impl std::fmt::Debug for GaborBank {
@@ -231,7 +242,7 @@ impl GaborBank {
             row_kernels,
             fft_kernels,
             fft_radius,
-            fft_cache: Mutex::new(None),
+            fft_cache: Mutex::new(Vec::new()),
         })
     }
 
@@ -376,22 +387,26 @@ impl GaborBank {
         Ok(())
     }
 
-    /// The FFT engine for images of `dim`, from the cache or built (and cached).
+    /// The FFT engine for images of `dim`, from the cache (most recently used last) or
+    /// built and cached.
     fn engine(&self, dim: (usize, usize)) -> Arc<FftEngine> {
         let mut cache = match self.fft_cache.lock() {
             Ok(guard) => guard,
             // a panic elsewhere while holding the lock leaves a still-valid cache
             Err(poisoned) => poisoned.into_inner(),
         };
-        if let Some(e) = cache.as_ref()
-            && (e.geo.h, e.geo.w) == dim
-        {
-            return e.clone();
+        if let Some(pos) = cache.iter().position(|e| (e.geo.h, e.geo.w) == dim) {
+            let e = cache.remove(pos);
+            cache.push(e.clone());
+            return e;
         }
         let geo = FftGeometry::new(dim.0, dim.1, self.fft_radius.0, self.fft_radius.1);
         let kernels: Vec<&Array2<Complex32>> = self.fft_kernels.iter().collect();
         let engine = Arc::new(FftEngine::new(geo, &kernels));
-        *cache = Some(engine.clone());
+        if cache.len() >= FFT_CACHE_SIZES {
+            cache.remove(0);
+        }
+        cache.push(engine.clone());
         engine
     }
 }
@@ -409,7 +424,7 @@ mod tests {
                 + 40.0 * (0.37 * x + 0.11 * y).sin()
                 + 30.0 * (0.9 * y - 0.4 * x).cos()
                 + 20.0 * ((x * 0.05).sin() * (y * 0.07).cos() * 9.0).sin()
-                + if (x as usize / 7 + y as usize / 5) % 2 == 0 {
+                + if (x as usize / 7 + y as usize / 5).is_multiple_of(2) {
                     15.0
                 } else {
                     -15.0

@@ -56,6 +56,14 @@ pub(crate) fn validate_image(img: ndarray::ArrayView2<'_, f32>, what: &'static s
     if img.is_empty() {
         return Err(Error::Empty { what });
     }
+    // fast path: a plain scan vectorises; the index is looked up only on failure
+    let finite = match img.as_slice() {
+        Some(s) => s.iter().fold(true, |ok, v| ok & v.is_finite()),
+        None => img.iter().all(|v| v.is_finite()),
+    };
+    if finite {
+        return Ok(());
+    }
     for ((y, x), v) in img.indexed_iter() {
         if !v.is_finite() {
             return Err(Error::NonFinite { what, index: [y, x] });

@@ -26,7 +26,7 @@
 //!     (128.0 + 50.0 * (w * x as f64).cos() + 50.0 * (w * y as f64).cos()) as f32
 //! });
 //! let map = estimate_orientation(img.view(), &OrientationOptions::default())?;
-//! let b = map.block(1, 1).unwrap();
+//! let b = map.block(1, 1).ok_or(localphase::Error::Empty { what: "block (1, 1)" })?;
 //! assert!((b.primary.omega - w).abs() < 0.03 && (b.secondary.omega - w).abs() < 0.03);
 //! # Ok::<(), localphase::Error>(())
 //! ```

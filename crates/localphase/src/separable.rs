@@ -109,7 +109,14 @@ fn row_chunk(p: &[f32], c: usize, n: usize, k: &SymKernel, re: &mut [f32; LANES]
 
 /// All chunks of one row pass (see [`row_chunk`]); `p` is the reflect-padded row.
 #[inline(always)]
-fn row_chunks_body(p: &[f32], r: usize, w: usize, k: &SymKernel, out_re: &mut [f32], mut out_im: Option<&mut [f32]>) {
+fn row_chunks_body(
+    p: &[f32],
+    r: usize,
+    w: usize,
+    k: &SymKernel,
+    out_re: &mut [f32],
+    mut out_im: Option<&mut [f32]>,
+) {
     let (mut cre, mut cim) = ([0.0f32; LANES], [0.0f32; LANES]);
     for x0 in (0..w).step_by(LANES) {
         let n = LANES.min(w - x0);
@@ -155,7 +162,14 @@ fn col_chunks_body(
 /// The CPU must support AVX2.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
-unsafe fn row_chunks_avx2(p: &[f32], r: usize, w: usize, k: &SymKernel, out_re: &mut [f32], out_im: Option<&mut [f32]>) {
+unsafe fn row_chunks_avx2(
+    p: &[f32],
+    r: usize,
+    w: usize,
+    k: &SymKernel,
+    out_re: &mut [f32],
+    out_im: Option<&mut [f32]>,
+) {
     row_chunks_body(p, r, w, k, out_re, out_im)
 }
 
@@ -211,8 +225,16 @@ pub(crate) fn row_pass(img: ArrayView2<'_, f32>, k: &SymKernel) -> Planes {
     let mut im = k.odd.as_ref().map(|_| Array2::<f32>::zeros((h, w)));
     let work = |padded: &mut Vec<f32>, y: usize, out_re: &mut [f32], out_im: Option<&mut [f32]>| {
         let row = img.row(y);
-        for (i, p) in padded.iter_mut().enumerate() {
-            *p = row[reflect_index(i as isize - r as isize, w)];
+        // the interior is a plain copy; only the 2r border samples need reflecting
+        match row.as_slice() {
+            Some(src) => padded[r..r + w].copy_from_slice(src),
+            None => padded[r..r + w]
+                .iter_mut()
+                .zip(row.iter())
+                .for_each(|(p, &v)| *p = v),
+        }
+        for i in (0..r).chain(r + w..w + 2 * r) {
+            padded[i] = row[reflect_index(i as isize - r as isize, w)];
         }
         row_chunks(padded, r, w, k, out_re, out_im);
     };

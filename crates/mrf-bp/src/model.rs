@@ -296,7 +296,7 @@ impl MrfBuilder {
         if labels == 0 {
             return Err(Error::EmptyLabelSet { node: start });
         }
-        if unary.len() % labels != 0 {
+        if !unary.len().is_multiple_of(labels) {
             return Err(Error::SizeMismatch {
                 what: "uniform unary costs (length not a multiple of the label count)",
                 expected: unary.len() / labels * labels,

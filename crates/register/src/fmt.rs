@@ -18,9 +18,7 @@ use num_complex::Complex64;
 
 use crate::error::{Error, Result};
 use crate::fft2::Fft2;
-use crate::phasecorr::{
-    PhaseCorrConfig, cross_power, locate_peak, register_translation, windowed,
-};
+use crate::phasecorr::{PhaseCorrConfig, cross_power, locate_peak, register_translation, windowed};
 
 /// Parameters of Fourier–Mellin registration.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -57,8 +55,7 @@ impl Default for FmtConfig {
 impl FmtConfig {
     /// Checks the parameters.
     pub fn validate(&self) -> Result<()> {
-        if !(self.min_radius > 0.0 && self.max_radius > self.min_radius && self.max_radius <= 0.5)
-        {
+        if !(self.min_radius > 0.0 && self.max_radius > self.min_radius && self.max_radius <= 0.5) {
             return Err(Error::InvalidParameter {
                 name: "fmt.min_radius/max_radius",
                 value: self.min_radius,
@@ -137,7 +134,11 @@ pub fn rotation_scale(
     let dim = reference.dim();
     let side = dim.0.max(dim.1);
     let n_ang = if cfg.angle_bins == 0 { side } else { cfg.angle_bins };
-    let n_rad = if cfg.radius_bins == 0 { (side / 2).max(8) } else { cfg.radius_bins };
+    let n_rad = if cfg.radius_bins == 0 {
+        (side / 2).max(8)
+    } else {
+        cfg.radius_bins
+    };
     let fft = Fft2::new(dim);
     let sr = magnitude_spectrum(reference, &fft);
     let sm = magnitude_spectrum(moving, &fft);
@@ -184,7 +185,9 @@ pub fn register_similarity(
         let w = warp(moving, &hrs, dim, &opts)?;
         match register_translation(reference, w.image.view(), &cfg.phasecorr) {
             Ok((t, peak)) => {
-                let h = hrs.compose(&t).generalised_to(imaging::geometry::Model::Similarity);
+                let h = hrs
+                    .compose(&t)
+                    .generalised_to(imaging::geometry::Model::Similarity);
                 if best.as_ref().is_none_or(|b| peak > b.1) {
                     best = Some((h, peak));
                 }

@@ -28,18 +28,25 @@
 //! use imaging::warp::{warp, WarpOptions};
 //! use register::{register, Config, Method};
 //!
-//! // a smooth, textured reference and a moving image shifted by (1.25, -0.5)
+//! // a textured, non-periodic reference (Gaussian blobs at pseudo-random places),
+//! // and the moving image that sees it through x_mov = H x_ref, H = shift (1.25, -0.5)
+//! let blobs: Vec<(f32, f32)> = (0..60u32)
+//!     .map(|k| ((k * 37 % 101) as f32 - 2.0, (k * 53 % 97) as f32 - 1.0))
+//!     .collect();
 //! let reference = ndarray::Array2::from_shape_fn((96, 96), |(y, x)| {
 //!     let (x, y) = (x as f32, y as f32);
-//!     128.0 + 50.0 * (0.31 * x + 0.12 * y).sin() + 40.0 * (0.27 * y - 0.08 * x).cos()
+//!     let v: f32 = blobs.iter().map(|&(bx, by)| (-((x - bx).powi(2) + (y - by).powi(2)) / 12.0).exp()).sum();
+//!     40.0 + 120.0 * v
 //! });
 //! let truth = Transform::translation(1.25, -0.5);
 //! let moving = warp(reference.view(), &truth.inverse().unwrap(), (96, 96),
 //!                   &WarpOptions::default()).unwrap().image;
-//! let cfg = Config::new(Method::PhaseCorr, Model::Translation);
-//! let r = register(reference.view(), moving.view(), &cfg).unwrap();
-//! let m = r.transform.matrix();
-//! assert!((m[0][2] - 1.25).abs() < 0.05 && (m[1][2] + 0.5).abs() < 0.05);
+//! for method in [Method::Phase, Method::PhaseCorr] {
+//!     let cfg = Config::new(method, Model::Translation);
+//!     let r = register(reference.view(), moving.view(), &cfg).unwrap();
+//!     let m = r.transform.matrix();
+//!     assert!((m[0][2] - 1.25).abs() < 0.05 && (m[1][2] + 0.5).abs() < 0.05, "{method}");
+//! }
 //! ```
 #![warn(missing_docs)]
 
@@ -130,10 +137,11 @@ pub fn register(
     let n_pixels = reference.len();
     match cfg.method {
         Method::PhaseCorr => {
-            let (t, peak) = phasecorr::register_translation(reference, moving, &cfg.phasecorr)?;
+            let (t, peak, passes) =
+                phasecorr::register_translation_counted(reference, moving, &cfg.phasecorr)?;
             Ok(Registration {
                 transform: t,
-                iterations: 1 + cfg.phasecorr.refinements,
+                iterations: passes,
                 converged: true,
                 residual: 1.0 - peak,
                 pixels_used: n_pixels,
@@ -144,7 +152,7 @@ pub fn register(
             let t = motion::project_to_model(&t, cfg.model)?;
             Ok(Registration {
                 transform: t,
-                iterations: 2 * (1 + cfg.fmt.phasecorr.refinements),
+                iterations: 2,
                 converged: true,
                 residual: 1.0 - peak,
                 pixels_used: n_pixels,

@@ -181,7 +181,7 @@ pub struct PhaseConfig {
     /// Fewest usable pixels at a level, as a fraction of its pixels (default 0.01).
     pub min_used_fraction: f64,
     /// A converged estimate whose weighted RMS local-shift residual at the finest
-    /// level exceeds this is rejected as implausible, pixels (default 1.5). The
+    /// level exceeds this is rejected as implausible, pixels (default 1.2). The
     /// residual is the scatter of the per-pixel shifts (noise, JPEG, blur), not the
     /// error of the fit, which averages over many pixels.
     pub max_residual: f64,
@@ -236,7 +236,7 @@ impl Default for PhaseConfig {
             robust: Robust::Tukey,
             irls_sweeps: 2,
             min_used_fraction: 0.01,
-            max_residual: 1.5,
+            max_residual: 1.2,
             illumination_sigma: 16.0,
             truncate: 3.0,
             sample_stride: 2,
@@ -295,7 +295,11 @@ impl PhaseConfig {
             return bad("phase.max_phase", self.max_phase, "must be in (0, π]");
         }
         if !(self.unwrap_tolerance > 0.0 && self.unwrap_tolerance <= std::f64::consts::PI) {
-            return bad("phase.unwrap_tolerance", self.unwrap_tolerance, "must be in (0, π]");
+            return bad(
+                "phase.unwrap_tolerance",
+                self.unwrap_tolerance,
+                "must be in (0, π]",
+            );
         }
         if !(self.band > 0.0 && self.band < 1.0) {
             return bad("phase.band", self.band, "must be in (0, 1)");
@@ -307,13 +311,21 @@ impl PhaseConfig {
             return bad("phase.min_overlap", self.min_overlap, "must be in (0, 1]");
         }
         if !(self.max_periodicity.is_finite() && self.max_periodicity > 0.0) {
-            return bad("phase.max_periodicity", self.max_periodicity, "must be finite and > 0");
+            return bad(
+                "phase.max_periodicity",
+                self.max_periodicity,
+                "must be finite and > 0",
+            );
         }
         if self.sample_stride == 0 {
             return bad("phase.sample_stride", 0.0, "must be >= 1");
         }
         if !(self.illumination_sigma.is_finite() && self.illumination_sigma >= 0.0) {
-            return bad("phase.illumination_sigma", self.illumination_sigma, "must be >= 0");
+            return bad(
+                "phase.illumination_sigma",
+                self.illumination_sigma,
+                "must be >= 0",
+            );
         }
         Ok(())
     }
@@ -458,7 +470,11 @@ fn rms_amplitude(s: &Array2<Complex32>, radius: usize) -> f32 {
             n += 1;
         }
     }
-    if n == 0 { 0.0 } else { (sum / n as f64).sqrt() as f32 }
+    if n == 0 {
+        0.0
+    } else {
+        (sum / n as f64).sqrt() as f32
+    }
 }
 
 fn prepare_stage(reference: ArrayView2<'_, f32>, freqs: &[f64], cfg: &PhaseConfig) -> Result<StageRef> {
@@ -470,24 +486,30 @@ fn prepare_stage(reference: ArrayView2<'_, f32>, freqs: &[f64], cfg: &PhaseConfi
             ..BankOptions::default()
         },
     )?;
-    let radius = bank
-        .radii()
-        .iter()
-        .map(|&(a, b)| a.max(b))
-        .max()
-        .unwrap_or(0);
+    let radius = bank.radii().iter().map(|&(a, b)| a.max(b)).max().unwrap_or(0);
     let resp = bank.filter(reference)?;
     let (rows, cols) = reference.dim();
-    let stride = if rows * cols > STRIDE_MIN_PIXELS { cfg.sample_stride } else { 1 };
+    let stride = if rows * cols > STRIDE_MIN_PIXELS {
+        cfg.sample_stride
+    } else {
+        1
+    };
     let freq = resp
         .iter()
-        .map(|s| (local_frequency(s, 1.0, 0.0, stride), local_frequency(s, 0.0, 1.0, stride)))
+        .map(|s| {
+            (
+                local_frequency(s, 1.0, 0.0, stride),
+                local_frequency(s, 0.0, 1.0, stride),
+            )
+        })
         .collect();
     let thresh = resp
         .iter()
         .map(|s| cfg.min_amplitude as f32 * rms_amplitude(s, radius))
         .collect();
-    let group = (0..info.len()).map(|k| k % dirs_per_frequency(cfg.mode)).collect();
+    let group = (0..info.len())
+        .map(|k| k % dirs_per_frequency(cfg.mode))
+        .collect();
     Ok(StageRef {
         bank,
         info,
@@ -589,9 +611,9 @@ fn observe(
                 let mut acc_d = [0.0f32; 4];
                 let mut acc_w = [0.0f32; 4];
                 let (mut a11, mut a12, mut a22, mut b1, mut b2) = (0.0f32, 0.0f32, 0.0f32, 0.0f32, 0.0f32);
-                for k in 0..n_f.min(16) {
+                for (k, wresp) in warped.iter().enumerate().take(n_f) {
                     let sr = st.resp[k][[y, x]];
-                    let sw = warped[k][[y, x]];
+                    let sw = wresp[[y, x]];
                     let (ar, aw) = (sr.norm(), sw.norm());
                     if ar <= st.thresh[k] || aw <= st.thresh[k] {
                         continue;
@@ -652,7 +674,11 @@ fn observe(
                 let l22sq = a22 - l21 * l21;
                 let z1 = b1 / l11;
                 let n1 = (l11 * l11 + l21 * l21).sqrt();
-                let (d1x, d1y) = if swap { (l21 / n1, l11 / n1) } else { (l11 / n1, l21 / n1) };
+                let (d1x, d1y) = if swap {
+                    (l21 / n1, l11 / n1)
+                } else {
+                    (l11 / n1, l21 / n1)
+                };
                 out.push(make_obs(model, xn, yn, d1x, d1y, z1 / n1, n1 * n1, sc));
                 // Relative size below which the second direction is unconstrained at
                 // this pixel (aperture problem): only the first row is kept.
@@ -687,7 +713,11 @@ fn robust_weight(kind: Robust, u: f64) -> f64 {
         }
         Robust::Tukey => {
             let t = u / TUKEY_C;
-            if t.abs() >= 1.0 { 0.0 } else { (1.0 - t * t).powi(2) }
+            if t.abs() >= 1.0 {
+                0.0
+            } else {
+                (1.0 - t * t).powi(2)
+            }
         }
     }
 }
@@ -705,10 +735,13 @@ fn fit_increment(
     let n = model.dof();
     robust_mult.clear();
     robust_mult.resize(obs.len(), 1.0);
-    let sweeps = if cfg.robust == Robust::None { 0 } else { cfg.irls_sweeps };
-    let resid = |o: &Obs, p: &[f64]| -> f64 {
-        o.b as f64 - (0..n).map(|k| o.row[k] as f64 * p[k]).sum::<f64>()
+    let sweeps = if cfg.robust == Robust::None {
+        0
+    } else {
+        cfg.irls_sweeps
     };
+    let resid =
+        |o: &Obs, p: &[f64]| -> f64 { o.b as f64 - (0..n).map(|k| o.row[k] as f64 * p[k]).sum::<f64>() };
     // Observations per parallel work unit.
     const CHUNK: usize = 4096;
     let mut p = vec![0.0; n];
@@ -723,8 +756,8 @@ fn fit_increment(
                     if m <= 0.0 {
                         continue;
                     }
-                    for k in 0..n {
-                        row[k] = o.row[k] as f64;
+                    for (r, v) in row.iter_mut().zip(&o.row).take(n) {
+                        *r = *v as f64;
                     }
                     ne.add(&row, o.b as f64, (o.w * m) as f64);
                 }
@@ -741,9 +774,14 @@ fn fit_increment(
         let mid = scratch.len() / 2;
         let wmed = (*scratch.select_nth_unstable_by(mid, f32::total_cmp).1 as f64).max(f64::MIN_POSITIVE);
         scratch.clear();
-        scratch.par_extend(obs.par_iter().map(|o| (resid(o, &p) * (o.w as f64 / wmed).sqrt()) as f32));
+        scratch.par_extend(
+            obs.par_iter()
+                .map(|o| (resid(o, &p) * (o.w as f64 / wmed).sqrt()) as f32),
+        );
         robust_mult.copy_from_slice(scratch);
-        let mad = *scratch.select_nth_unstable_by(mid, |a, b| a.abs().total_cmp(&b.abs())).1 as f64;
+        let mad = *scratch
+            .select_nth_unstable_by(mid, |a, b| a.abs().total_cmp(&b.abs()))
+            .1 as f64;
         // Consistency factor of the MAD for Gaussian residuals.
         const MAD_TO_SIGMA: f64 = 1.4826;
         let scale = (MAD_TO_SIGMA * mad.abs()).max(1e-12);
@@ -818,7 +856,11 @@ fn solve_level(
         let last_stage = si + 1 == n_stages;
         let st = prepare_stage(reference, freqs, cfg)?;
         let mut buf: Vec<Array2<Complex32>> = (0..st.info.len()).map(|_| Array2::zeros(dim)).collect();
-        let stage_tol = if last_stage { tolerance } else { cfg.stage_tolerance.max(tolerance) };
+        let stage_tol = if last_stage {
+            tolerance
+        } else {
+            cfg.stage_tolerance.max(tolerance)
+        };
         let mut damping = 1.0;
         let mut prev_size = f64::INFINITY;
         let mut recent = [f64::INFINITY; STALL_WINDOW];
@@ -960,7 +1002,10 @@ fn plausible(h: &Transform, (rows, cols): (usize, usize), min_overlap: f64) -> R
     let mut inside = 0usize;
     for j in 0..GRID {
         for i in 0..GRID {
-            let (x, y) = (w * (i as f64 + 0.5) / GRID as f64, hh * (j as f64 + 0.5) / GRID as f64);
+            let (x, y) = (
+                w * (i as f64 + 0.5) / GRID as f64,
+                hh * (j as f64 + 0.5) / GRID as f64,
+            );
             if let Some((u, v)) = h.try_apply(x, y)
                 && (0.0..=w).contains(&u)
                 && (0.0..=hh).contains(&v)
@@ -1056,7 +1101,12 @@ fn register_phase_once(
     let mut h = match cfg.initial {
         Some(t) => project_to_model(&t, model)?,
         None => from_level(
-            &initialise(pr.levels[init_level].view(), pm.levels[init_level].view(), model, cfg)?,
+            &initialise(
+                pr.levels[init_level].view(),
+                pm.levels[init_level].view(),
+                model,
+                cfg,
+            )?,
             init_level,
         )?,
     };
@@ -1065,7 +1115,11 @@ fn register_phase_once(
     for level in (0..=top).rev() {
         let hl = to_level(&h, level)?.generalised_to(model);
         let first_stage = if level == top { 0 } else { pc.fine_start_stage };
-        let tol = if level == 0 { pc.tolerance } else { pc.coarse_tolerance };
+        let tol = if level == 0 {
+            pc.tolerance
+        } else {
+            pc.coarse_tolerance
+        };
         let ldim = pr.levels[level].dim();
         let solved = solve_level(
             pr.levels[level].view(),

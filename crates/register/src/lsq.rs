@@ -40,8 +40,8 @@ impl NormalEquations {
         for i in 0..n {
             let wai = w * a[i];
             self.atb[i] += wai * b;
-            for j in i..n {
-                self.ata[i][j] += wai * a[j];
+            for (j, aj) in a.iter().enumerate().take(n).skip(i) {
+                self.ata[i][j] += wai * aj;
             }
         }
         self.weight += w;
@@ -70,9 +70,7 @@ impl NormalEquations {
         if self.rows < n || self.weight <= 0.0 {
             return Err(Error::Singular("fewer usable rows than unknowns"));
         }
-        let a = Mat::<f64>::from_fn(n, n, |i, j| {
-            if i <= j { self.ata[i][j] } else { self.ata[j][i] }
-        });
+        let a = Mat::<f64>::from_fn(n, n, |i, j| if i <= j { self.ata[i][j] } else { self.ata[j][i] });
         let max_diag = (0..n).map(|i| self.ata[i][i]).fold(0.0, f64::max);
         if !(max_diag.is_finite() && max_diag > 0.0) {
             return Err(Error::Singular("normal matrix has no positive diagonal"));
@@ -103,12 +101,14 @@ pub fn null_vector(a: &[f64], rows: usize, cols: usize) -> Result<Vec<f64>> {
     if rows < cols.saturating_sub(1) || a.len() != rows * cols || cols == 0 {
         return Err(Error::Singular("too few equations for a null vector"));
     }
-    let m = Mat::<f64>::from_fn(rows.max(cols), cols, |i, j| {
-        if i < rows { a[i * cols + j] } else { 0.0 }
-    });
-    let svd = m
-        .svd()
-        .map_err(|_| Error::Singular("SVD did not converge"))?;
+    let m = Mat::<f64>::from_fn(
+        rows.max(cols),
+        cols,
+        |i, j| {
+            if i < rows { a[i * cols + j] } else { 0.0 }
+        },
+    );
+    let svd = m.svd().map_err(|_| Error::Singular("SVD did not converge"))?;
     let v = svd.V();
     let out: Vec<f64> = (0..cols).map(|i| v[(i, cols - 1)]).collect();
     if out.iter().all(|x| x.is_finite()) {

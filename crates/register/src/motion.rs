@@ -181,7 +181,12 @@ mod tests {
     #[test]
     fn jacobian_matches_finite_difference_of_increment() {
         let frame = Frame::of_dim((100, 150));
-        for model in [Model::Translation, Model::Similarity, Model::Affine, Model::Projective] {
+        for model in [
+            Model::Translation,
+            Model::Similarity,
+            Model::Affine,
+            Model::Projective,
+        ] {
             let (x, y) = frame.to_norm(20.0, 80.0);
             let (jx, jy) = jacobian(model, x, y);
             for k in 0..model.dof() {
@@ -201,9 +206,14 @@ mod tests {
         let dim = (64, 128);
         let frame = Frame::of_dim(dim);
         // normalised translation 0.5 = 32 pixels (s = 64)
-        let (h, size) =
-            apply_increment(&Transform::identity(), Model::Translation, &[0.5, 0.0], &frame, dim)
-                .unwrap();
+        let (h, size) = apply_increment(
+            &Transform::identity(),
+            Model::Translation,
+            &[0.5, 0.0],
+            &frame,
+            dim,
+        )
+        .unwrap();
         let (u, v) = h.apply(10.0, 10.0).unwrap();
         assert!((u - (10.0 - 32.0)).abs() < 1e-9 && (v - 10.0).abs() < 1e-9);
         assert!((size - 32.0).abs() < 1e-9);

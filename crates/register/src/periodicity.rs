@@ -51,7 +51,13 @@ pub fn periodicity(img: ArrayView2<'_, f32>, cfg: &PeriodicityConfig) -> Result<
     fft.inverse(&mut f);
     let zero = f[[0, 0]].re.max(f64::MIN_POSITIVE);
     let max_lag = cfg.max_lag * h.min(w) as f64;
-    let at = |y: isize, x: isize| f[[y.rem_euclid(h as isize) as usize, x.rem_euclid(w as isize) as usize]].re;
+    let at = |y: isize, x: isize| {
+        f[[
+            y.rem_euclid(h as isize) as usize,
+            x.rem_euclid(w as isize) as usize,
+        ]]
+        .re
+    };
     let (mut best, mut lag) = (0.0f64, (0.0, 0.0));
     for y in 0..h {
         let dy = signed_bin(y, h);

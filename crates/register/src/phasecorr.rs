@@ -28,8 +28,9 @@ pub struct PhaseCorrConfig {
     /// fraction of the Nyquist frequency (default 0.5); `0` disables the weighting.
     /// Lower values resist noise better.
     pub lowpass: f64,
-    /// Re-estimation passes on the moving image warped by the current estimate
-    /// (default 2), removing the window bias.
+    /// Most re-estimation passes on the moving image warped by the current estimate
+    /// (default 10), removing the window's bias towards zero shift; they stop when a
+    /// pass changes the shift by less than half the sub-pixel resolution.
     pub refinements: usize,
     /// A correlation peak below this height (pure phase correlation peaks at 1 for
     /// identical content) is reported as a failure (default 0.03).
@@ -41,7 +42,7 @@ impl Default for PhaseCorrConfig {
         Self {
             upsample: 100,
             lowpass: 0.5,
-            refinements: 2,
+            refinements: 10,
             min_peak: 0.03,
         }
     }
@@ -105,11 +106,7 @@ pub(crate) fn windowed(img: ArrayView2<'_, f32>) -> Array2<Complex64> {
 }
 
 /// The normalised cross-power spectrum `M R* / |M R*|`, Gaussian-weighted.
-pub(crate) fn cross_power(
-    fr: &Array2<Complex64>,
-    fm: &Array2<Complex64>,
-    lowpass: f64,
-) -> Array2<Complex64> {
+pub(crate) fn cross_power(fr: &Array2<Complex64>, fm: &Array2<Complex64>, lowpass: f64) -> Array2<Complex64> {
     let (h, w) = fr.dim();
     // Relative magnitude below which a frequency is treated as absent.
     const MAG_FLOOR: f64 = 1e-12;
@@ -159,11 +156,15 @@ pub(crate) fn locate_peak(c: &Array2<Complex64>, upsample: usize, fft: &Fft2) ->
     let passes: &[(f64, f64)] = if upsample as f64 <= COARSE_UP {
         &[(HALF_WINDOW, upsample as f64)]
     } else {
-        &[(HALF_WINDOW, COARSE_UP), (HALF_WINDOW / COARSE_UP, upsample as f64)]
+        &[
+            (HALF_WINDOW, COARSE_UP),
+            (HALF_WINDOW / COARSE_UP, upsample as f64),
+        ]
     };
     for &(half, up) in passes {
-        let n = (2.0 * half * up).round() as usize + 1;
-        let offs: Vec<f64> = (0..n).map(|k| (k as f64 - (n - 1) as f64 * 0.5) / up).collect();
+        // an odd number of samples centred on the current peak
+        let m = (half * up).round() as usize;
+        let offs: Vec<f64> = (0..=2 * m).map(|k| (k as f64 - m as f64) / up).collect();
         let xs: Vec<f64> = offs.iter().map(|o| sx + o).collect();
         let ys: Vec<f64> = offs.iter().map(|o| sy + o).collect();
         let surf = dft_at(c, &ys, &xs);
@@ -214,13 +215,23 @@ pub fn phase_correlate(
     Ok(locate_peak(&c, cfg.upsample, &fft))
 }
 
-/// Translation registration: phase correlation, then `cfg.refinements` re-estimations
-/// on the warped moving image. Returns the translation and the final peak height.
+/// Translation registration: phase correlation, then up to `cfg.refinements`
+/// re-estimations on the warped moving image. Returns the translation, the final
+/// peak height and the number of passes.
 pub fn register_translation(
     reference: ArrayView2<'_, f32>,
     moving: ArrayView2<'_, f32>,
     cfg: &PhaseCorrConfig,
 ) -> Result<(Transform, f64)> {
+    register_translation_counted(reference, moving, cfg).map(|(t, p, _)| (t, p))
+}
+
+/// As [`register_translation`], also returning the number of correlation passes.
+pub fn register_translation_counted(
+    reference: ArrayView2<'_, f32>,
+    moving: ArrayView2<'_, f32>,
+    cfg: &PhaseCorrConfig,
+) -> Result<(Transform, f64, usize)> {
     cfg.validate()?;
     let first = phase_correlate(reference, moving, cfg)?;
     if first.peak < cfg.min_peak {
@@ -235,6 +246,7 @@ pub fn register_translation(
     let (mut tx, mut ty) = first.shift;
     let mut peak = first.peak;
     let opts = WarpOptions::default();
+    let mut passes = 1;
     for _ in 0..cfg.refinements {
         let t = Transform::translation(tx, ty);
         let w = warp(moving, &t, reference.dim(), &opts)?;
@@ -242,6 +254,10 @@ pub fn register_translation(
         tx += r.shift.0;
         ty += r.shift.1;
         peak = r.peak;
+        passes += 1;
+        if r.shift.0.hypot(r.shift.1) < 0.5 / cfg.upsample as f64 {
+            break;
+        }
     }
-    Ok((Transform::translation(tx, ty), peak))
+    Ok((Transform::translation(tx, ty), peak, passes))
 }

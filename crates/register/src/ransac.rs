@@ -249,8 +249,16 @@ fn detect(img: ArrayView2<'_, f32>, cfg: &RansacConfig) -> Vec<Feature> {
         let (c, l, rr, u, d) = (r(0, 0), r(0, -1), r(0, 1), r(-1, 0), r(1, 0));
         let denx = l - 2.0 * c + rr;
         let deny = u - 2.0 * c + d;
-        let ox = if denx < 0.0 { (0.5 * (l - rr) / denx).clamp(-0.5, 0.5) } else { 0.0 };
-        let oy = if deny < 0.0 { (0.5 * (u - d) / deny).clamp(-0.5, 0.5) } else { 0.0 };
+        let ox = if denx < 0.0 {
+            (0.5 * (l - rr) / denx).clamp(-0.5, 0.5)
+        } else {
+            0.0
+        };
+        let oy = if deny < 0.0 {
+            (0.5 * (u - d) / deny).clamp(-0.5, 0.5)
+        } else {
+            0.0
+        };
         kept.push((fx + ox, fy + oy));
     }
     let sv = smooth.view();
@@ -333,7 +341,11 @@ fn fit(model: Model, pts: &[Corr], frame: &Frame) -> Option<Transform> {
                 tx += u - x;
                 ty += v - y;
             }
-            [[1.0, 0.0, tx / n as f64], [0.0, 1.0, ty / n as f64], [0.0, 0.0, 1.0]]
+            [
+                [1.0, 0.0, tx / n as f64],
+                [0.0, 1.0, ty / n as f64],
+                [0.0, 0.0, 1.0],
+            ]
         }
         Model::Similarity => {
             // u = a x - b y + tx, v = b x + a y + ty
@@ -398,7 +410,11 @@ pub fn register_ransac(
     let (fr, fm) = rayon::join(|| detect(reference, cfg), || detect(moving, cfg));
     if fr.len() < cfg.min_inliers || fm.len() < cfg.min_inliers {
         return Err(Error::TooLittleTexture {
-            which: if fr.len() < fm.len() { "reference" } else { "moving" },
+            which: if fr.len() < fm.len() {
+                "reference"
+            } else {
+                "moving"
+            },
             detail: format!("only {} / {} corners found", fr.len(), fm.len()),
         });
     }

@@ -38,8 +38,14 @@ fn fourier_mellin_finds_similarity() {
 fn gd_finds_every_model() {
     let cases = [
         (Model::Translation, Transform::translation(4.2, -2.7)),
-        (Model::Similarity, affine_about_centre(DIM, 3.0, 1.03, 0.0, 2.0, 1.5).generalised_to(Model::Similarity)),
-        (Model::Affine, affine_about_centre(DIM, -4.0, 0.97, 0.03, -3.0, 2.5)),
+        (
+            Model::Similarity,
+            affine_about_centre(DIM, 3.0, 1.03, 0.0, 2.0, 1.5).generalised_to(Model::Similarity),
+        ),
+        (
+            Model::Affine,
+            affine_about_centre(DIM, -4.0, 0.97, 0.03, -3.0, 2.5),
+        ),
         (
             Model::Projective,
             Transform::from_matrix([[1.01, 0.02, 2.0], [-0.015, 0.99, -1.5], [1e-4, -8e-5, 1.0]]).unwrap(),
@@ -55,8 +61,14 @@ fn gd_finds_every_model() {
 fn ransac_finds_every_model() {
     let cases = [
         (Model::Translation, Transform::translation(4.2, -2.7)),
-        (Model::Similarity, affine_about_centre(DIM, 3.0, 1.03, 0.0, 2.0, 1.5).generalised_to(Model::Similarity)),
-        (Model::Affine, affine_about_centre(DIM, -4.0, 0.97, 0.03, -3.0, 2.5)),
+        (
+            Model::Similarity,
+            affine_about_centre(DIM, 3.0, 1.03, 0.0, 2.0, 1.5).generalised_to(Model::Similarity),
+        ),
+        (
+            Model::Affine,
+            affine_about_centre(DIM, -4.0, 0.97, 0.03, -3.0, 2.5),
+        ),
         (
             Model::Projective,
             Transform::from_matrix([[1.01, 0.02, 2.0], [-0.015, 0.99, -1.5], [1e-4, -8e-5, 1.0]]).unwrap(),

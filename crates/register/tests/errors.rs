@@ -10,7 +10,11 @@ fn cfgs() -> Vec<Config> {
     Method::ALL
         .iter()
         .map(|&m| {
-            let model = if m == Method::PhaseCorr { Model::Translation } else { Model::Similarity };
+            let model = if m == Method::PhaseCorr {
+                Model::Translation
+            } else {
+                Model::Similarity
+            };
             Config::new(m, model)
         })
         .collect()
@@ -22,7 +26,11 @@ fn size_mismatch() {
     let b = common::texture((64, 80), 1);
     for cfg in cfgs() {
         let r = register(a.view(), b.view(), &cfg);
-        assert!(matches!(r, Err(Error::SizeMismatch { .. })), "{:?}: {r:?}", cfg.method);
+        assert!(
+            matches!(r, Err(Error::SizeMismatch { .. })),
+            "{:?}: {r:?}",
+            cfg.method
+        );
     }
 }
 
@@ -32,9 +40,17 @@ fn constant_images() {
     let b = common::texture((64, 64), 2);
     for cfg in cfgs() {
         let r = register(a.view(), b.view(), &cfg);
-        assert!(matches!(r, Err(Error::TooLittleTexture { .. })), "{:?}: {r:?}", cfg.method);
+        assert!(
+            matches!(r, Err(Error::TooLittleTexture { .. })),
+            "{:?}: {r:?}",
+            cfg.method
+        );
         let r = register(b.view(), a.view(), &cfg);
-        assert!(matches!(r, Err(Error::TooLittleTexture { .. })), "{:?}: {r:?}", cfg.method);
+        assert!(
+            matches!(r, Err(Error::TooLittleTexture { .. })),
+            "{:?}: {r:?}",
+            cfg.method
+        );
     }
 }
 
@@ -46,8 +62,14 @@ fn non_finite_pixels() {
     let mut c = a.clone();
     c[[5, 5]] = f32::INFINITY;
     for cfg in cfgs() {
-        assert!(matches!(register(a.view(), b.view(), &cfg), Err(Error::Imaging(_))));
-        assert!(matches!(register(c.view(), a.view(), &cfg), Err(Error::Imaging(_))));
+        assert!(matches!(
+            register(a.view(), b.view(), &cfg),
+            Err(Error::Imaging(_))
+        ));
+        assert!(matches!(
+            register(c.view(), a.view(), &cfg),
+            Err(Error::Imaging(_))
+        ));
     }
 }
 
@@ -55,7 +77,10 @@ fn non_finite_pixels() {
 fn tiny_and_empty_images() {
     let a = common::texture((8, 8), 4);
     for cfg in cfgs() {
-        assert!(matches!(register(a.view(), a.view(), &cfg), Err(Error::TooSmall { .. })));
+        assert!(matches!(
+            register(a.view(), a.view(), &cfg),
+            Err(Error::TooSmall { .. })
+        ));
     }
     let e = Image::zeros((0, 0));
     assert!(matches!(
@@ -75,17 +100,30 @@ fn unsupported_models_and_bad_parameters() {
     let a = common::texture((64, 64), 6);
     let r = register(a.view(), a.view(), &Config::new(Method::Fmt, Model::Affine));
     assert!(matches!(r, Err(Error::UnsupportedModel { .. })));
-    let r = register(a.view(), a.view(), &Config::new(Method::PhaseCorr, Model::Similarity));
+    let r = register(
+        a.view(),
+        a.view(),
+        &Config::new(Method::PhaseCorr, Model::Similarity),
+    );
     assert!(matches!(r, Err(Error::UnsupportedModel { .. })));
     let mut cfg = Config::default();
     cfg.phase.stages = vec![vec![4.0]];
-    assert!(matches!(register(a.view(), a.view(), &cfg), Err(Error::InvalidParameter { .. })));
+    assert!(matches!(
+        register(a.view(), a.view(), &cfg),
+        Err(Error::InvalidParameter { .. })
+    ));
     let mut cfg = Config::new(Method::Gd, Model::Affine);
     cfg.gd.tolerance = -1.0;
-    assert!(matches!(register(a.view(), a.view(), &cfg), Err(Error::InvalidParameter { .. })));
+    assert!(matches!(
+        register(a.view(), a.view(), &cfg),
+        Err(Error::InvalidParameter { .. })
+    ));
     let mut cfg = Config::new(Method::Ransac, Model::Affine);
     cfg.ransac.ratio = 2.0;
-    assert!(matches!(register(a.view(), a.view(), &cfg), Err(Error::InvalidParameter { .. })));
+    assert!(matches!(
+        register(a.view(), a.view(), &cfg),
+        Err(Error::InvalidParameter { .. })
+    ));
 }
 
 #[test]

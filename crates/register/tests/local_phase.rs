@@ -16,11 +16,13 @@ fn cases() -> Vec<(Model, Transform)> {
             Model::Similarity,
             affine_about_centre(DIM, 4.0, 1.04, 0.0, 2.5, 1.5).generalised_to(Model::Similarity),
         ),
-        (Model::Affine, affine_about_centre(DIM, -3.0, 0.96, 0.04, -2.0, 3.0)),
+        (
+            Model::Affine,
+            affine_about_centre(DIM, -3.0, 0.96, 0.04, -2.0, 3.0),
+        ),
         (
             Model::Projective,
-            Transform::from_matrix([[1.01, 0.02, 2.0], [-0.015, 0.99, -1.5], [1.2e-4, -8e-5, 1.0]])
-                .unwrap(),
+            Transform::from_matrix([[1.01, 0.02, 2.0], [-0.015, 0.99, -1.5], [1.2e-4, -8e-5, 1.0]]).unwrap(),
         ),
     ]
 }
@@ -108,6 +110,10 @@ fn periodic_texture_is_refused_as_ambiguous() {
     )
     .unwrap()
     .image;
-    let r = register(img.view(), shifted.view(), &Config::new(Method::Phase, Model::Translation));
+    let r = register(
+        img.view(),
+        shifted.view(),
+        &Config::new(Method::Phase, Model::Translation),
+    );
     assert!(matches!(r, Err(Error::AmbiguousTexture { .. })), "{r:?}");
 }

@@ -6,12 +6,22 @@ use imaging::forward::ForwardModel;
 use imaging::resample::Psf;
 use imaging::scenes::{Scene, render};
 use srrecon::operator::OperatorConfig;
-use srrecon::{ReconstructionConfig, reconstruct};
+use srrecon::{Pipeline, PipelineConfig, ReconstructionConfig, reconstruct};
 
 fn burst(lr: (usize, usize), scale: f64) -> (Vec<imaging::Image>, Vec<imaging::Transform>) {
-    let hr_dim = ((lr.0 as f64 * scale).round() as usize, (lr.1 as f64 * scale).round() as usize);
+    let hr_dim = (
+        (lr.0 as f64 * scale).round() as usize,
+        (lr.1 as f64 * scale).round() as usize,
+    );
     let hr = render(Scene::Buildings, hr_dim, 1).unwrap();
-    let fm = ForwardModel { frames: 8, scale, psf: Psf::Gaussian { sigma: 1.0 }, noise_sigma: 2.0, seed: 3, ..Default::default() };
+    let fm = ForwardModel {
+        frames: 8,
+        scale,
+        psf: Psf::Gaussian { sigma: 1.0 },
+        noise_sigma: 2.0,
+        seed: 3,
+        ..Default::default()
+    };
     let sim = fm.simulate(hr.view()).unwrap();
     (sim.frames, sim.truth.iter().map(|t| t.transform).collect())
 }
@@ -19,10 +29,46 @@ fn burst(lr: (usize, usize), scale: f64) -> (Vec<imaging::Image>, Vec<imaging::T
 fn bench(c: &mut Criterion) {
     let mut g = c.benchmark_group("reconstruct_true_transforms");
     g.sample_size(10);
-    for (name, lr, scale) in [("8x128x96_x2.2", (96, 128), 2.2), ("8x512x512_x2", (512, 512), 2.0)] {
+    for (name, lr, scale) in [
+        ("8x128x96_x2.2", (96, 128), 2.2),
+        ("8x512x512_x2", (512, 512), 2.0),
+    ] {
         let (frames, transforms) = burst(lr, scale);
-        let cfg = ReconstructionConfig { operator: OperatorConfig { scale, psf: Psf::Gaussian { sigma: 1.0 }, ..Default::default() }, ..Default::default() };
-        g.bench_function(name, |b| b.iter(|| reconstruct(&frames, &transforms, 0, &cfg).unwrap()));
+        let cfg = ReconstructionConfig {
+            operator: OperatorConfig {
+                scale,
+                psf: Psf::Gaussian { sigma: 1.0 },
+                ..Default::default()
+            },
+            ..Default::default()
+        };
+        g.bench_function(name, |b| {
+            b.iter(|| reconstruct(&frames, &transforms, 0, &cfg).unwrap())
+        });
+    }
+    g.finish();
+
+    // the full pipeline: local-phase affine registration of frames 1..7, then SR
+    let mut g = c.benchmark_group("pipeline_phase_registration");
+    g.sample_size(10);
+    for (name, lr, scale) in [
+        ("8x128x96_x2.2", (96, 128), 2.2),
+        ("8x512x512_x2", (512, 512), 2.0),
+    ] {
+        let (frames, _) = burst(lr, scale);
+        let cfg = PipelineConfig {
+            reconstruction: ReconstructionConfig {
+                operator: OperatorConfig {
+                    scale,
+                    psf: Psf::Gaussian { sigma: 1.0 },
+                    ..Default::default()
+                },
+                ..Default::default()
+            },
+            ..Default::default()
+        };
+        let p = Pipeline::new(cfg);
+        g.bench_function(name, |b| b.iter(|| p.run(&frames).unwrap()));
     }
     g.finish();
 }

@@ -13,7 +13,9 @@ pub fn hr_dim(dim: (usize, usize), scale: f64) -> Result<(usize, usize)> {
         return Err(Error::InvalidScale(scale));
     }
     if dim.0 == 0 || dim.1 == 0 {
-        return Err(Error::Empty { what: "reference frame" });
+        return Err(Error::Empty {
+            what: "reference frame",
+        });
     }
     Ok(imaging::resample::scaled_dim(dim, scale)?)
 }

@@ -5,7 +5,7 @@
 //! smoothed to suppress noise and residual misregistration, the gain is the
 //! polynomial `g(u) = Σ_j c_j φ_j(u)` of total degree `d` in normalised coordinates
 //! that minimises `Σ_u (y_k(u) - g(u) r(u))²` over pixels seen by both frames — a
-//! small linear least-squares problem (6 unknowns for `d = 2`). Frames lit
+//! small linear least-squares problem (15 unknowns for the default `d = 4`). Frames lit
 //! differently then enter the reconstruction as `y_k ≈ g_k ⊙ H_k x`, so they do not
 //! leave blotches in the HR image; `x` keeps the reference's lighting.
 
@@ -22,10 +22,15 @@ use crate::psf::{Kernel, Psf, blur};
 /// ratio and are left out of the fit.
 const MIN_SIGNAL: f32 = 1.0;
 
+/// A pivot below this fraction of the largest matrix entry counts as zero (the fit
+/// is singular: too little overlap or texture).
+const PIVOT_EPS: f64 = 1e-12;
+
 /// Parameters of [`estimate_gain`].
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct IlluminationConfig {
-    /// Total degree of the gain polynomial (0 = one global gain). Default 2.
+    /// Total degree of the gain polynomial (0 = one global gain). Default 4 (15
+    /// coefficients): enough for the curvature of a point-source fall-off.
     pub degree: usize,
     /// Standard deviation (LR pixels) of the Gaussian smoothing applied to both
     /// images before fitting. Default 2.
@@ -37,7 +42,7 @@ pub struct IlluminationConfig {
 impl Default for IlluminationConfig {
     fn default() -> Self {
         Self {
-            degree: 2,
+            degree: 4,
             smoothing: 2.0,
             min_gain: 0.05,
         }
@@ -61,7 +66,7 @@ fn solve(mut a: Vec<f64>, mut b: Vec<f64>) -> Option<Vec<f64>> {
     let scale = a.iter().fold(0.0f64, |m, v| m.max(v.abs()));
     for col in 0..n {
         let piv = (col..n).max_by(|&i, &j| a[i * n + col].abs().total_cmp(&a[j * n + col].abs()))?;
-        if a[piv * n + col].abs() <= 1e-12 * scale {
+        if a[piv * n + col].abs() <= PIVOT_EPS * scale {
             return None;
         }
         if piv != col {
@@ -113,11 +118,19 @@ pub fn estimate_gain(
         mask: true,
     };
     let warped = warp(reference, &inv, frame.dim(), &opts)?;
-    let kernel = Kernel::new(&Psf::Gaussian { sigma: config.smoothing })?;
+    let kernel = Kernel::new(&Psf::Gaussian {
+        sigma: config.smoothing,
+    })?;
     let r = blur(warped.image.view(), &kernel);
     let f = blur(frame, &kernel);
     let (h, w) = frame.dim();
-    let norm = |i: usize, n: usize| if n > 1 { 2.0 * i as f64 / (n - 1) as f64 - 1.0 } else { 0.0 };
+    let norm = |i: usize, n: usize| {
+        if n > 1 {
+            2.0 * i as f64 / (n - 1) as f64 - 1.0
+        } else {
+            0.0
+        }
+    };
     let mut phi = Vec::new();
     basis(0.0, 0.0, config.degree, &mut phi);
     let n = phi.len();

@@ -8,12 +8,15 @@
 
 use imaging::warp::{Interpolation, keys_weights};
 
-/// The up-to-four taps of one axis: first index (before clamping), weights, count.
+/// The up-to-four taps of one axis: indices (clamped), weights, count, and whether the
+/// indices are consecutive (`idx[i] = idx[0] + i`, the common interior case, read as
+/// one slice).
 #[derive(Debug, Clone, Copy)]
 pub(crate) struct Taps {
     idx: [usize; 4],
     w: [f32; 4],
     n: usize,
+    consecutive: bool,
 }
 
 impl Taps {
@@ -27,6 +30,7 @@ impl Taps {
                 idx: [clamp(p.round() as isize), 0, 0, 0],
                 w: [1.0, 0.0, 0.0, 0.0],
                 n: 1,
+                consecutive: true,
             },
             Interpolation::Bilinear => {
                 let f = p.floor();
@@ -36,6 +40,7 @@ impl Taps {
                     idx: [clamp(i), clamp(i + 1), 0, 0],
                     w: [1.0 - t, t, 0.0, 0.0],
                     n: 2,
+                    consecutive: i >= 0 && i < last,
                 }
             }
             Interpolation::Bicubic => {
@@ -45,6 +50,7 @@ impl Taps {
                     idx: [clamp(i - 1), clamp(i), clamp(i + 1), clamp(i + 2)],
                     w: keys_weights((p - f) as f32),
                     n: 4,
+                    consecutive: i >= 1 && i + 2 <= last,
                 }
             }
         }
@@ -52,16 +58,29 @@ impl Taps {
 
     #[inline]
     fn iter(&self) -> impl Iterator<Item = (usize, f32)> + '_ {
-        self.idx[..self.n].iter().copied().zip(self.w[..self.n].iter().copied())
+        self.idx[..self.n]
+            .iter()
+            .copied()
+            .zip(self.w[..self.n].iter().copied())
     }
 }
 
-/// `img(x, y)` by the taps of both axes (gather).
+/// `img(x, y)` by the taps of both axes (gather); `img` is row-major with `width`
+/// columns (the taps are clamped into range by [`Taps::new`]).
 #[inline]
-pub(crate) fn gather(img: &ndarray::ArrayView2<'_, f32>, tx: &Taps, ty: &Taps) -> f32 {
+pub(crate) fn gather(img: &[f32], width: usize, tx: &Taps, ty: &Taps) -> f32 {
     let mut acc = 0.0;
+    if tx.consecutive {
+        let (x0, n) = (tx.idx[0], tx.n);
+        for (iy, wy) in ty.iter() {
+            let row = &img[iy * width + x0..iy * width + x0 + n];
+            let r: f32 = row.iter().zip(&tx.w[..n]).map(|(v, w)| v * w).sum();
+            acc += wy * r;
+        }
+        return acc;
+    }
     for (iy, wy) in ty.iter() {
-        let row = img.row(iy);
+        let row = &img[iy * width..(iy + 1) * width];
         let mut r = 0.0;
         for (ix, wx) in tx.iter() {
             r += wx * row[ix];
@@ -73,10 +92,19 @@ pub(crate) fn gather(img: &ndarray::ArrayView2<'_, f32>, tx: &Taps, ty: &Taps) -
 
 /// Adds `value` spread by the taps into `acc` (the transpose of [`gather`]).
 #[inline]
-pub(crate) fn scatter(acc: &mut ndarray::ArrayViewMut2<'_, f32>, tx: &Taps, ty: &Taps, value: f32) {
+pub(crate) fn scatter(acc: &mut [f32], width: usize, tx: &Taps, ty: &Taps, value: f32) {
+    if tx.consecutive {
+        let (x0, n) = (tx.idx[0], tx.n);
+        for (iy, wy) in ty.iter() {
+            let v = wy * value;
+            let row = &mut acc[iy * width + x0..iy * width + x0 + n];
+            row.iter_mut().zip(&tx.w[..n]).for_each(|(a, w)| *a += w * v);
+        }
+        return;
+    }
     for (iy, wy) in ty.iter() {
         let v = wy * value;
-        let mut row = acc.row_mut(iy);
+        let row = &mut acc[iy * width..(iy + 1) * width];
         for (ix, wx) in tx.iter() {
             row[ix] += wx * v;
         }

@@ -104,15 +104,27 @@ pub(crate) fn check_x0(system: &System<'_>, x0: ArrayView2<'_, f32>) -> Result<(
 }
 
 /// Minimises `L(x)` from the initial estimate `x0`; returns the estimate and a report.
-pub fn least_squares(system: &System<'_>, x0: ArrayView2<'_, f32>, config: &LeastSquaresConfig) -> Result<(Image, SolveReport)> {
-    check_common(config.iterations, config.tolerance, &[("tikhonov", config.tikhonov)])?;
+pub fn least_squares(
+    system: &System<'_>,
+    x0: ArrayView2<'_, f32>,
+    config: &LeastSquaresConfig,
+) -> Result<(Image, SolveReport)> {
+    check_common(
+        config.iterations,
+        config.tolerance,
+        &[("tikhonov", config.tikhonov)],
+    )?;
     check_x0(system, x0)?;
     let mu = config.tikhonov;
     let mut x = x0.to_owned();
     let mut e = system.residuals(x.view());
     let objective = |e: &[Image], x: &Image| {
         let data = 0.5 * system.weighted_sum(e, e, |a, _| (a as f64) * (a as f64));
-        let reg = if mu > 0.0 { 0.5 * mu * tikhonov_energy(x.view()) } else { 0.0 };
+        let reg = if mu > 0.0 {
+            0.5 * mu * tikhonov_energy(x.view())
+        } else {
+            0.0
+        };
         data + reg
     };
     let gradient = |e: &[Image], x: &Image| {

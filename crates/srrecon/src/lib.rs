@@ -17,12 +17,14 @@
 //! - [`operator::Operator`]: `H_k = L_k D_k B_k F_k` applied matrix-free, with the
 //!   exact adjoint `H_k^T` as a scatter (`<H x, y> = <x, H^T y>` to rounding).
 //! - [`least_squares`]: the ML estimate (eq 2.36–2.39) by simulate-and-correct steepest
-//!   descent with exact line search, or conjugate gradients on the normal equations
-//!   (CG needs several times fewer iterations for the same objective), optional
-//!   Tikhonov term.
+//!   descent with exact line search, or conjugate gradients on the normal equations,
+//!   optional Tikhonov term. CG converges much faster: in the
+//!   `conjugate_gradients_beat_steepest_descent` test (6 frames, x2) CG reaches the
+//!   objective of 30 steepest-descent iterations after 11, and after 30 it is 12x lower.
 //! - [`robust`]: Farsiu et al.'s L1 data term with optional bilateral TV
 //!   ([`regularize::BtvConfig`]: weight, window, decay) and Tikhonov, by steepest
-//!   descent with exact line search. Unregularised robust L1 is the default
+//!   descent with exact line search (nonlinear CG as an option). Unregularised robust
+//!   L1 is the default
 //!   ([`Solver::default`]), as the thesis uses for Table 3.3.
 //! - [`reconstruct()`]: the whole reconstruction from known transforms, with per-frame
 //!   illumination compensation and down-weighting / dropping of frames the model does
@@ -58,8 +60,11 @@
 //! };
 //! let rec = reconstruct(&frames, &transforms, 0, &cfg).unwrap();
 //! let bic = srrecon::baseline::bicubic(frames[0].view(), 1.8).unwrap();
+//! // RMSE inside a 6-pixel border (border pixels are seen by fewer frames)
+//! let inner = ndarray::s![6..66, 6..66];
 //! let rmse = |a: &ndarray::Array2<f32>| {
-//!     (a.iter().zip(hr.iter()).map(|(a, b)| ((a - b) as f64).powi(2)).sum::<f64>() / a.len() as f64).sqrt()
+//!     let (a, b) = (a.slice(inner), hr.slice(inner));
+//!     (a.iter().zip(b.iter()).map(|(a, b)| ((a - b) as f64).powi(2)).sum::<f64>() / a.len() as f64).sqrt()
 //! };
 //! assert!(rmse(&rec.image) < 0.5 * rmse(&bic));
 //! ```
@@ -83,4 +88,7 @@ pub mod system;
 
 pub use error::{Error, Result};
 pub use pipeline::{FrameDiagnostics, Pipeline, PipelineConfig, PipelineOutput, Registrar};
-pub use reconstruct::{FrameReport, FrameWeighting, Reconstruction, ReconstructionConfig, Solver, reconstruct, reconstruct_weighted};
+pub use reconstruct::{
+    FrameReport, FrameWeighting, Reconstruction, ReconstructionConfig, Solver, reconstruct,
+    reconstruct_weighted,
+};

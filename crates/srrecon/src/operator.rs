@@ -32,16 +32,33 @@
 //! optional gain fields; [`Operator::adjoint`] uses at most one HR accumulator per
 //! rayon thread.
 
+use imaging::Image;
 use imaging::geometry::Transform;
 use imaging::warp::Interpolation;
-use imaging::Image;
-use ndarray::{Array2, ArrayView2, Axis, Zip};
+use ndarray::{Array2, ArrayView2, Axis};
 use rayon::prelude::*;
 
 use crate::error::{Error, Result};
 use crate::frames::{check_image, hr_dim};
 use crate::interpolation::{Taps, gather, scatter};
 use crate::psf::{Kernel, Psf, blur, blur_adjoint};
+
+/// The support margin never exceeds this fraction of the HR grid side, so tiny grids
+/// keep some support.
+const MAX_SUPPORT_MARGIN: f64 = 0.25;
+
+/// The pixels of `img` in row-major order (borrowed when already contiguous).
+fn row_major(img: &Image) -> std::borrow::Cow<'_, [f32]> {
+    match img.as_slice() {
+        Some(s) => std::borrow::Cow::Borrowed(s),
+        None => std::borrow::Cow::Owned(img.iter().copied().collect()),
+    }
+}
+
+/// A row-major buffer of `dim.0 * dim.1` values as an image.
+fn as_image(dim: (usize, usize), data: Vec<f32>) -> Image {
+    Array2::from_shape_vec(dim, data).unwrap_or_else(|_| Image::zeros(dim))
+}
 
 /// Parameters of the imaging operator.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -188,13 +205,11 @@ impl Operator {
 
     /// Replaces the gain field of frame `k` (`None` = unit gain).
     pub fn set_gain(&mut self, k: usize, gain: Option<Image>) -> Result<()> {
-        let dim = self
-            .frame_dim(k)
-            .ok_or(Error::InvalidParameter {
-                name: "frame index",
-                value: k as f64,
-                reason: "out of range",
-            })?;
+        let dim = self.frame_dim(k).ok_or(Error::InvalidParameter {
+            name: "frame index",
+            value: k as f64,
+            reason: "out of range",
+        })?;
         if let Some(g) = &gain {
             if g.dim() != dim {
                 return Err(Error::SizeMismatch {
@@ -209,15 +224,32 @@ impl Operator {
         Ok(())
     }
 
-    /// Where each LR pixel of frame `k` samples the HR grid inside its footprint
-    /// (`-1/2 <= X <= W_hr - 1/2` on both axes): 1 there, 0 where the frame sees beyond
-    /// the reference's field of view (those pixels carry no information on `x`).
+    /// Where LR pixel values of frame `k` are fully explained by the HR grid: 1 where
+    /// the pixel's whole footprint on the HR grid (sample position ± PSF radius ±
+    /// interpolation reach) lies inside the grid, 0 elsewhere. Pixels near the edge of
+    /// the reference's field of view also see scene content outside the HR grid, which
+    /// the model cannot represent; the solvers give them no weight.
     pub fn support(&self, k: usize) -> Option<Array2<f32>> {
         let f = self.frames.get(k)?;
+        let reach = self.kernel.radius() as f64
+            + match self.interpolation {
+                Interpolation::Nearest => 0.5,
+                Interpolation::Bilinear => 1.0,
+                Interpolation::Bicubic => 2.0,
+            };
         let (hh, hw) = (self.hr_dim.0 as f64, self.hr_dim.1 as f64);
+        // the footprint must fit between pixel centres 0 and n - 1
+        let (mx, my) = (
+            reach.min(MAX_SUPPORT_MARGIN * hw),
+            reach.min(MAX_SUPPORT_MARGIN * hh),
+        );
         Some(Array2::from_shape_fn(f.dim, |(y, x)| {
             match f.lr_to_hr.try_apply(x as f64, y as f64) {
-                Some((px, py)) if (-0.5..=hw - 0.5).contains(&px) && (-0.5..=hh - 0.5).contains(&py) => 1.0,
+                Some((px, py))
+                    if (mx..=hw - 1.0 - mx).contains(&px) && (my..=hh - 1.0 - my).contains(&py) =>
+                {
+                    1.0
+                }
                 _ => 0.0,
             }
         }))
@@ -234,8 +266,9 @@ impl Operator {
         Ok(())
     }
 
-    /// `D_k F_k` applied to an already blurred HR image, times the gain.
-    fn sample_frame(&self, f: &FrameGeometry, z: &ArrayView2<'_, f32>) -> Image {
+    /// `D_k F_k` applied to an already blurred HR image (row-major, HR size), times
+    /// the gain.
+    fn sample_frame(&self, f: &FrameGeometry, z: &[f32]) -> Image {
         let (hh, hw) = self.hr_dim;
         let mut out = Image::zeros(f.dim);
         out.axis_iter_mut(Axis(0))
@@ -247,7 +280,7 @@ impl Operator {
                         Some((px, py)) => {
                             let tx = Taps::new(px, hw, self.interpolation);
                             let ty = Taps::new(py, hh, self.interpolation);
-                            gather(z, &tx, &ty)
+                            gather(z, hw, &tx, &ty)
                         }
                         None => 0.0,
                     };
@@ -260,9 +293,14 @@ impl Operator {
     }
 
     /// Adds `(D_k F_k)^T (g_k ⊙ r)` for rows `rows` of frame `f` into `acc`.
-    fn scatter_rows(&self, f: &FrameGeometry, r: &ArrayView2<'_, f32>, rows: std::ops::Range<usize>, acc: &mut Image) {
+    fn scatter_rows(
+        &self,
+        f: &FrameGeometry,
+        r: &ArrayView2<'_, f32>,
+        rows: std::ops::Range<usize>,
+        acc: &mut [f32],
+    ) {
         let (hh, hw) = self.hr_dim;
-        let mut accv = acc.view_mut();
         for y in rows {
             for (x, &v) in r.row(y).iter().enumerate() {
                 let v = match &f.gain {
@@ -275,7 +313,7 @@ impl Operator {
                 if let Some((px, py)) = f.lr_to_hr.try_apply(x as f64, y as f64) {
                     let tx = Taps::new(px, hw, self.interpolation);
                     let ty = Taps::new(py, hh, self.interpolation);
-                    scatter(&mut accv, &tx, &ty, v);
+                    scatter(acc, hw, &tx, &ty, v);
                 }
             }
         }
@@ -289,10 +327,10 @@ impl Operator {
 
     pub(crate) fn forward_unchecked(&self, x: ArrayView2<'_, f32>) -> Vec<Image> {
         let z = blur(x, &self.kernel);
-        let zv = z.view();
+        let zs = row_major(&z);
         self.frames
             .par_iter()
-            .map(|f| self.sample_frame(f, &zv))
+            .map(|f| self.sample_frame(f, &zs))
             .collect()
     }
 
@@ -305,7 +343,7 @@ impl Operator {
             reason: "out of range",
         })?;
         let z = blur(x, &self.kernel);
-        Ok(self.sample_frame(f, &z.view()))
+        Ok(self.sample_frame(f, &row_major(&z)))
     }
 
     /// `Σ_k H_k^T r_k`: the residuals of all frames projected back onto the HR grid.
@@ -339,21 +377,22 @@ impl Operator {
             .flat_map(|(k, f)| (0..f.dim.0).map(move |y| (k, y)))
             .collect();
         let per_thread = items.len().div_ceil(rayon::current_num_threads().max(1)).max(1);
+        let n = self.hr_dim.0 * self.hr_dim.1;
         let acc = items
             .par_chunks(per_thread)
             .map(|chunk| {
-                let mut acc = Image::zeros(self.hr_dim);
+                let mut acc = vec![0.0f32; n];
                 for &(k, y) in chunk {
                     self.scatter_rows(&self.frames[k], &residuals[k].view(), y..y + 1, &mut acc);
                 }
                 acc
             })
             .reduce_with(|mut a, b| {
-                Zip::from(&mut a).and(&b).for_each(|a, b| *a += b);
+                a.iter_mut().zip(&b).for_each(|(a, b)| *a += b);
                 a
             })
-            .unwrap_or_else(|| Image::zeros(self.hr_dim));
-        blur_adjoint(acc.view(), &self.kernel)
+            .unwrap_or_else(|| vec![0.0f32; n]);
+        blur_adjoint(as_image(self.hr_dim, acc).view(), &self.kernel)
     }
 
     /// `H_k^T r` for frame `k` alone.
@@ -370,8 +409,8 @@ impl Operator {
                 got: r.dim(),
             });
         }
-        let mut acc = Image::zeros(self.hr_dim);
+        let mut acc = vec![0.0f32; self.hr_dim.0 * self.hr_dim.1];
         self.scatter_rows(f, &r, 0..f.dim.0, &mut acc);
-        Ok(blur_adjoint(acc.view(), &self.kernel))
+        Ok(blur_adjoint(as_image(self.hr_dim, acc).view(), &self.kernel))
     }
 }

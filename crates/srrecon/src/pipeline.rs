@@ -16,11 +16,19 @@ use crate::reconstruct::{FrameReport, Reconstruction, ReconstructionConfig, reco
 /// to plug in another registration.
 pub trait Registrar: Sync {
     /// Registers `moving` to `reference`; `Err` carries a one-line reason.
-    fn register(&self, reference: ArrayView2<'_, f32>, moving: ArrayView2<'_, f32>) -> std::result::Result<register::Registration, String>;
+    fn register(
+        &self,
+        reference: ArrayView2<'_, f32>,
+        moving: ArrayView2<'_, f32>,
+    ) -> std::result::Result<register::Registration, String>;
 }
 
 impl Registrar for register::Config {
-    fn register(&self, reference: ArrayView2<'_, f32>, moving: ArrayView2<'_, f32>) -> std::result::Result<register::Registration, String> {
+    fn register(
+        &self,
+        reference: ArrayView2<'_, f32>,
+        moving: ArrayView2<'_, f32>,
+    ) -> std::result::Result<register::Registration, String> {
         register::register(reference, moving, self).map_err(|e| e.to_string())
     }
 }
@@ -120,7 +128,13 @@ impl Pipeline {
     /// Reconstructs with supplied transforms (reference LR -> frame LR), no registration.
     pub fn run_with_transforms(&self, frames: &[Image], transforms: &[Transform]) -> Result<PipelineOutput> {
         validate_frames(frames, self.config.reference)?;
-        let rec = reconstruct_weighted(frames, transforms, self.config.reference, None, &self.config.reconstruction)?;
+        let rec = reconstruct_weighted(
+            frames,
+            transforms,
+            self.config.reference,
+            None,
+            &self.config.reconstruction,
+        )?;
         let diag = transforms
             .iter()
             .zip(&rec.frames)
@@ -157,7 +171,13 @@ impl Pipeline {
             .enumerate()
             .map(|(k, f)| (k != cfg.reference).then(|| registrar.register(reference, f.view())))
             .collect();
-        let mut residuals: Vec<f64> = results.iter().flatten().filter_map(|r| r.as_ref().ok()).map(|r| r.residual).filter(|v| v.is_finite()).collect();
+        let mut residuals: Vec<f64> = results
+            .iter()
+            .flatten()
+            .filter_map(|r| r.as_ref().ok())
+            .map(|r| r.residual)
+            .filter(|v| v.is_finite())
+            .collect();
         residuals.sort_by(f64::total_cmp);
         let median = (residuals.len() >= 3).then(|| residuals[residuals.len() / 2]);
         let mut transforms = Vec::with_capacity(frames.len());
@@ -174,18 +194,28 @@ impl Pipeline {
                 }
                 Some(Ok(reg)) => {
                     transforms.push(reg.transform);
-                    let outlying = median.is_some_and(|m| m > 0.0 && reg.residual > cfg.registration_residual_drop * m);
+                    let outlying =
+                        median.is_some_and(|m| m > 0.0 && reg.residual > cfg.registration_residual_drop * m);
                     if cfg.drop_unconverged && !reg.converged {
                         prior.push((0.0, Some("registration did not converge".to_string())));
                     } else if outlying || !reg.residual.is_finite() {
-                        prior.push((0.0, Some(format!("registration residual {:.3} is an outlier", reg.residual))));
+                        prior.push((
+                            0.0,
+                            Some(format!("registration residual {:.3} is an outlier", reg.residual)),
+                        ));
                     } else {
                         prior.push((1.0, None));
                     }
                 }
             }
         }
-        let rec = reconstruct_weighted(frames, &transforms, cfg.reference, Some(&prior), &cfg.reconstruction)?;
+        let rec = reconstruct_weighted(
+            frames,
+            &transforms,
+            cfg.reference,
+            Some(&prior),
+            &cfg.reconstruction,
+        )?;
         let diag = results
             .into_iter()
             .zip(&transforms)

@@ -33,7 +33,7 @@ impl Kernel {
             Psf::Box { width } => imaging::blur::box_kernel(width)?,
         };
         let sum: f32 = taps.iter().sum();
-        if taps.len() % 2 == 0 || !(sum.is_finite() && sum > 0.0) {
+        if taps.len().is_multiple_of(2) || !(sum.is_finite() && sum > 0.0) {
             return Err(Error::InvalidParameter {
                 name: "psf",
                 value: taps.len() as f64,
@@ -162,7 +162,12 @@ mod tests {
         assert_eq!(g.radius(), 5);
         assert!((g.taps().iter().sum::<f32>() - 1.0).abs() < 1e-6);
         // second moment = sigma^2 = 2 (the thesis's "variance 2")
-        let var: f32 = g.taps().iter().enumerate().map(|(i, w)| (i as f32 - 5.0).powi(2) * w).sum();
+        let var: f32 = g
+            .taps()
+            .iter()
+            .enumerate()
+            .map(|(i, w)| (i as f32 - 5.0).powi(2) * w)
+            .sum();
         assert!((var - 2.0).abs() < 1e-3, "{var}");
         // box of width 1.8: centre weight 1, edges 0.4 before normalisation
         let b = Kernel::new(&Psf::Box { width: 1.8 }).unwrap();
@@ -179,8 +184,16 @@ mod tests {
         let y = pseudo_random((23, 31), 2);
         let bx = blur(x.view(), &k);
         let bty = blur_adjoint(y.view(), &k);
-        let lhs: f64 = bx.iter().zip(y.iter()).map(|(a, b)| (*a as f64) * (*b as f64)).sum();
-        let rhs: f64 = x.iter().zip(bty.iter()).map(|(a, b)| (*a as f64) * (*b as f64)).sum();
+        let lhs: f64 = bx
+            .iter()
+            .zip(y.iter())
+            .map(|(a, b)| (*a as f64) * (*b as f64))
+            .sum();
+        let rhs: f64 = x
+            .iter()
+            .zip(bty.iter())
+            .map(|(a, b)| (*a as f64) * (*b as f64))
+            .sum();
         assert!((lhs - rhs).abs() <= 1e-5 * lhs.abs(), "{lhs} vs {rhs}");
     }
 

@@ -106,7 +106,12 @@ pub struct Reconstruction {
 
 /// Reconstructs the HR image from `frames` with known `transforms` (reference LR ->
 /// frame LR coordinates, `x_k = H_k x_ref`; normally the identity for `reference`).
-pub fn reconstruct(frames: &[Image], transforms: &[Transform], reference: usize, config: &ReconstructionConfig) -> Result<Reconstruction> {
+pub fn reconstruct(
+    frames: &[Image],
+    transforms: &[Transform],
+    reference: usize,
+    config: &ReconstructionConfig,
+) -> Result<Reconstruction> {
     reconstruct_weighted(frames, transforms, reference, None, config)
 }
 
@@ -135,18 +140,33 @@ pub fn reconstruct_weighted(
                 got: (p.len(), 0),
             });
         }
-        if let Some((k, (w, _))) = p.iter().enumerate().find(|(_, (w, _))| !(w.is_finite() && (0.0..=1.0).contains(w))) {
+        if let Some((k, (w, _))) = p
+            .iter()
+            .enumerate()
+            .find(|(_, (w, _))| !(w.is_finite() && (0.0..=1.0).contains(w)))
+        {
             return Err(Error::InvalidParameter {
                 name: "prior frame weight",
                 value: *w,
-                reason: if k == reference { "reference weight must be in [0, 1]" } else { "must be in [0, 1]" },
+                reason: if k == reference {
+                    "reference weight must be in [0, 1]"
+                } else {
+                    "must be in [0, 1]"
+                },
             });
         }
     }
     let wcfg = &config.weighting;
-    for (name, v) in [("downweight_above", wcfg.downweight_above), ("drop_above", wcfg.drop_above)] {
+    for (name, v) in [
+        ("downweight_above", wcfg.downweight_above),
+        ("drop_above", wcfg.drop_above),
+    ] {
         if !(v.is_finite() && v >= 1.0) {
-            return Err(Error::InvalidParameter { name, value: v, reason: "must be finite and >= 1" });
+            return Err(Error::InvalidParameter {
+                name,
+                value: v,
+                reason: "must be finite and >= 1",
+            });
         }
     }
     if !(wcfg.min_overlap.is_finite() && (0.0..=1.0).contains(&wcfg.min_overlap)) {
@@ -160,10 +180,12 @@ pub fn reconstruct_weighted(
     let x0 = bicubic(frames[reference].view(), scale)?;
 
     // illumination relative to the reference frame
-    let reference_inv = transforms[reference].inverse().map_err(|_| Error::DegenerateTransform {
-        frame: reference,
-        reason: "singular matrix",
-    })?;
+    let reference_inv = transforms[reference]
+        .inverse()
+        .map_err(|_| Error::DegenerateTransform {
+            frame: reference,
+            reason: "singular matrix",
+        })?;
     let gains: Vec<Option<Image>> = match &config.illumination {
         None => vec![None; frames.len()],
         Some(icfg) => frames
@@ -179,9 +201,17 @@ pub fn reconstruct_weighted(
             .collect::<Result<_>>()?,
     };
     let dims: Vec<_> = frames.iter().map(|f| f.dim()).collect();
-    let op = Operator::new(frames[reference].dim(), &dims, transforms, Some(&gains), &config.operator)?;
+    let op = Operator::new(
+        frames[reference].dim(),
+        &dims,
+        transforms,
+        Some(&gains),
+        &config.operator,
+    )?;
 
-    let supports: Vec<Array2<f32>> = (0..frames.len()).map(|k| op.support(k).unwrap_or_else(|| Array2::zeros(dims[k]))).collect();
+    let supports: Vec<Array2<f32>> = (0..frames.len())
+        .map(|k| op.support(k).unwrap_or_else(|| Array2::zeros(dims[k])))
+        .collect();
     let mut reports: Vec<FrameReport> = supports
         .iter()
         .enumerate()
@@ -199,16 +229,25 @@ pub fn reconstruct_weighted(
                 reason,
                 overlap,
                 residual_rms: f64::NAN,
-                gain_range: gains[k].as_ref().map(|g| g.iter().fold((f32::MAX, f32::MIN), |(lo, hi), &v| (lo.min(v), hi.max(v)))),
+                gain_range: gains[k].as_ref().map(|g| {
+                    g.iter()
+                        .fold((f32::MAX, f32::MIN), |(lo, hi), &v| (lo.min(v), hi.max(v)))
+                }),
             }
         })
         .collect();
 
     let solve = |reports: &[FrameReport]| -> Result<(Image, SolveReport)> {
         if reports.iter().all(|r| r.weight == 0.0) {
-            return Err(Error::NoUsableFrames("every frame was dropped (overlap or registration)"));
+            return Err(Error::NoUsableFrames(
+                "every frame was dropped (overlap or registration)",
+            ));
         }
-        let weights: Vec<Array2<f32>> = supports.iter().zip(reports).map(|(s, r)| s.mapv(|v| v * r.weight as f32)).collect();
+        let weights: Vec<Array2<f32>> = supports
+            .iter()
+            .zip(reports)
+            .map(|(s, r)| s.mapv(|v| v * r.weight as f32))
+            .collect();
         let system = System::new(&op, frames, &weights)?;
         match &config.solver {
             Solver::LeastSquares(c) => least_squares(&system, x0.view(), c),
@@ -233,9 +272,17 @@ pub fn reconstruct_weighted(
             .collect()
     };
     let mut residuals = rms(&x);
-    let active: Vec<usize> = reports.iter().filter(|r| r.weight > 0.0).map(|r| r.index).collect();
+    let active: Vec<usize> = reports
+        .iter()
+        .filter(|r| r.weight > 0.0)
+        .map(|r| r.index)
+        .collect();
     if wcfg.enabled && active.len() >= 3 {
-        let mut vals: Vec<f64> = active.iter().map(|&k| residuals[k]).filter(|v| v.is_finite()).collect();
+        let mut vals: Vec<f64> = active
+            .iter()
+            .map(|&k| residuals[k])
+            .filter(|v| v.is_finite())
+            .collect();
         vals.sort_by(f64::total_cmp);
         let median = vals.get(vals.len() / 2).copied().unwrap_or(0.0);
         let mut changed = false;
@@ -249,7 +296,10 @@ pub fn reconstruct_weighted(
             if ratio > wcfg.drop_above && k != reference {
                 rep.weight = 0.0;
                 rep.dropped = true;
-                rep.reason = Some(format!("residual {r:.2} = {ratio:.1} x median, above {:.1}", wcfg.drop_above));
+                rep.reason = Some(format!(
+                    "residual {r:.2} = {ratio:.1} x median, above {:.1}",
+                    wcfg.drop_above
+                ));
                 changed = true;
             } else if ratio > wcfg.downweight_above {
                 rep.weight *= (wcfg.downweight_above / ratio).powi(2);

@@ -25,7 +25,7 @@ pub(crate) fn charbonnier(t: f32, eps: f32) -> (f32, f32) {
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct BtvConfig {
     /// Weight `λ` of the BTV term relative to the (per-pixel, grey-level) data term.
-    /// Default 0.02.
+    /// Default 0.01 (best of 0.005–0.05 on the ch 3.7.3 data sets).
     pub weight: f64,
     /// Window half-size `P` in HR pixels (offsets `-P..=P` on both axes). Default 2.
     pub window: usize,
@@ -38,7 +38,7 @@ pub struct BtvConfig {
 impl Default for BtvConfig {
     fn default() -> Self {
         Self {
-            weight: 0.02,
+            weight: 0.01,
             window: 2,
             decay: 0.7,
             epsilon: 1.0,
@@ -77,7 +77,10 @@ where
                 if yy < 0 || yy >= h as isize {
                     continue;
                 }
-                let (x0, x1) = (0isize.max(-l) as usize, (w as isize).min(w as isize - l).max(0) as usize);
+                let (x0, x1) = (
+                    0isize.max(-l) as usize,
+                    (w as isize).min(w as isize - l).max(0) as usize,
+                );
                 for xi in x0..x1 {
                     acc += f((y, xi), (yy as usize, (xi as isize + l) as usize), wt);
                 }
@@ -118,7 +121,10 @@ pub fn btv_gradient(x: ArrayView2<'_, f32>, cfg: &BtvConfig) -> Image {
                     continue;
                 }
                 let (src, nb) = (x.row(y), x.row(yy as usize));
-                let (x0, x1) = (0isize.max(-l) as usize, (w as isize).min(w as isize - l).max(0) as usize);
+                let (x0, x1) = (
+                    0isize.max(-l) as usize,
+                    (w as isize).min(w as isize - l).max(0) as usize,
+                );
                 for xi in x0..x1 {
                     row[xi] += wt * charbonnier(src[xi] - nb[(xi as isize + l) as usize], eps).1;
                 }
@@ -194,7 +200,10 @@ mod tests {
         let g = btv_gradient(x.view(), &cfg);
         let along: f64 = g.iter().zip(v.iter()).map(|(a, b)| (*a * *b) as f64).sum();
         let dir = btv_directional(x.view(), v.view(), 0.0, &cfg);
-        assert!((along - dir).abs() < 1e-3 * dir.abs().max(1.0), "{along} vs {dir}");
+        assert!(
+            (along - dir).abs() < 1e-3 * dir.abs().max(1.0),
+            "{along} vs {dir}"
+        );
         let h = 1e-2f32;
         let xp = &x + &(&v * h);
         let xm = &x - &(&v * h);
@@ -213,7 +222,10 @@ mod tests {
         let xp = &x + &(&v * h);
         let xm = &x - &(&v * h);
         let fd = 0.5 * (tikhonov_energy(xp.view()) - tikhonov_energy(xm.view())) / (2.0 * h as f64);
-        assert!((fd - along).abs() < 1e-3 * along.abs().max(1.0), "{fd} vs {along}");
+        assert!(
+            (fd - along).abs() < 1e-3 * along.abs().max(1.0),
+            "{fd} vs {along}"
+        );
     }
 
     #[test]

@@ -20,13 +20,18 @@ use ndarray::ArrayView2;
 
 use crate::error::{Error, Result};
 use crate::least_squares::{SolveReport, check_x0};
-use crate::regularize::{BtvConfig, btv_directional, btv_energy, btv_gradient, charbonnier, tikhonov_energy, tikhonov_normal};
+use crate::regularize::{
+    BtvConfig, btv_directional, btv_energy, btv_gradient, charbonnier, tikhonov_energy, tikhonov_normal,
+};
 use crate::system::{System, axpy, dot};
 
 /// Bracket growth factor of the line search.
 const BRACKET_GROWTH: f32 = 2.0;
 /// At most this many bracket expansions (2^40 times the first trial step).
 const MAX_BRACKET_STEPS: usize = 40;
+/// The line search stops once the directional derivative has fallen to this fraction
+/// of its value at the start: more precision does not speed up the descent.
+const LINE_SEARCH_REDUCTION: f64 = 1e-2;
 
 /// The descent method of [`robust`].
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -111,7 +116,11 @@ impl RobustConfig {
 }
 
 /// Minimises the robust objective `J` from `x0`; returns the estimate and a report.
-pub fn robust(system: &System<'_>, x0: ArrayView2<'_, f32>, config: &RobustConfig) -> Result<(Image, SolveReport)> {
+pub fn robust(
+    system: &System<'_>,
+    x0: ArrayView2<'_, f32>,
+    config: &RobustConfig,
+) -> Result<(Image, SolveReport)> {
     config.check()?;
     check_x0(system, x0)?;
     let eps = config.epsilon as f32;
@@ -159,7 +168,9 @@ pub fn robust(system: &System<'_>, x0: ArrayView2<'_, f32>, config: &RobustConfi
             (RobustMethod::ConjugateGradient, Some(gp)) => {
                 // Polak–Ribière+: beta = max(0, <g, g - g_prev> / <g_prev, g_prev>)
                 let beta = ((gg - dot(&g, gp)) / dot(gp, gp)).max(0.0) as f32;
-                ndarray::Zip::from(&mut d).and(&g).for_each(|d, g| *d = beta * *d - g);
+                ndarray::Zip::from(&mut d)
+                    .and(&g)
+                    .for_each(|d, g| *d = beta * *d - g);
                 if dot(&d, &g) >= 0.0 {
                     d = g.mapv(|v| -v);
                 }
@@ -231,7 +242,7 @@ fn line_search(slope: &dyn Fn(f32) -> f64, s0: f64, first: f32, max_evals: usize
     if fhi < 0.0 {
         return hi;
     }
-    let target = 1e-2 * s0.abs();
+    let target = LINE_SEARCH_REDUCTION * s0.abs();
     let mut side = 0i32;
     while evals < max_evals && fhi.abs() > target {
         let mid = (lo as f64 - flo * (hi - lo) as f64 / (fhi - flo)) as f32;

@@ -24,7 +24,10 @@ impl<'a> System<'a> {
     /// Checks that counts and sizes agree and that weights are finite and >= 0.
     pub fn new(operator: &'a Operator, frames: &'a [Image], weights: &'a [Array2<f32>]) -> Result<Self> {
         let n = operator.len();
-        for (what, got) in [("number of frames vs operator", frames.len()), ("number of weight arrays vs operator", weights.len())] {
+        for (what, got) in [
+            ("number of frames vs operator", frames.len()),
+            ("number of weight arrays vs operator", weights.len()),
+        ] {
             if got != n {
                 return Err(Error::SizeMismatch {
                     what,
@@ -35,7 +38,10 @@ impl<'a> System<'a> {
         }
         for k in 0..n {
             let dim = operator.frame_dim(k).unwrap_or((0, 0));
-            for (what, d) in [("frame vs operator", frames[k].dim()), ("weights vs frame", weights[k].dim())] {
+            for (what, d) in [
+                ("frame vs operator", frames[k].dim()),
+                ("weights vs frame", weights[k].dim()),
+            ] {
                 if d != dim {
                     return Err(Error::SizeMismatch {
                         what,
@@ -45,7 +51,10 @@ impl<'a> System<'a> {
                 }
             }
             crate::frames::check_image(frames[k].view(), "frame", k)?;
-            if let Some(((y, x), _)) = weights[k].indexed_iter().find(|(_, w)| !(w.is_finite() && **w >= 0.0)) {
+            if let Some(((y, x), _)) = weights[k]
+                .indexed_iter()
+                .find(|(_, w)| !(w.is_finite() && **w >= 0.0))
+            {
                 return Err(Error::NonFinite {
                     what: "data weights (must be finite and >= 0)",
                     index: k,
@@ -80,7 +89,10 @@ impl<'a> System<'a> {
             .zip(self.weights.par_iter())
             .map(|(e, w)| {
                 let mut out = Image::zeros(e.dim());
-                Zip::from(&mut out).and(e).and(w).for_each(|o, e, w| *o = w * f(*e));
+                Zip::from(&mut out)
+                    .and(e)
+                    .and(w)
+                    .for_each(|o, e, w| *o = w * f(*e));
                 out
             })
             .collect();

@@ -20,13 +20,18 @@ fn dot(a: &Image, b: &Image) -> f64 {
 
 fn check_adjoint(op: &Operator, rng: &mut Rng) {
     let x = random(op.hr_dim(), rng);
-    let ys: Vec<Image> = (0..op.len()).map(|k| random(op.frame_dim(k).unwrap(), rng)).collect();
+    let ys: Vec<Image> = (0..op.len())
+        .map(|k| random(op.frame_dim(k).unwrap(), rng))
+        .collect();
     let hx = op.forward(x.view()).unwrap();
     let hty = op.adjoint(&ys).unwrap();
     let lhs: f64 = hx.iter().zip(&ys).map(|(a, b)| dot(a, b)).sum();
     let rhs = dot(&x, &hty);
     let rel = (lhs - rhs).abs() / lhs.abs();
-    assert!(rel < 1e-4, "stacked: <Hx,y> = {lhs}, <x,H^T y> = {rhs}, rel {rel:e}");
+    assert!(
+        rel < 1e-4,
+        "stacked: <Hx,y> = {lhs}, <x,H^T y> = {rhs}, rel {rel:e}"
+    );
     for (k, y) in ys.iter().enumerate() {
         let a = dot(&op.forward_frame(k, x.view()).unwrap(), y);
         let b = dot(&x, &op.adjoint_frame(k, y.view()).unwrap());
@@ -38,11 +43,23 @@ fn check_adjoint(op: &Operator, rng: &mut Rng) {
 fn adjoint_is_exact_for_every_psf_scale_and_kernel() {
     let mut rng = Rng::new(7);
     let lr = (21, 27);
-    let psfs = [Psf::None, Psf::Gaussian { sigma: 2f64.sqrt() }, Psf::Box { width: 2.2 }];
+    let psfs = [
+        Psf::None,
+        Psf::Gaussian { sigma: 2f64.sqrt() },
+        Psf::Box { width: 2.2 },
+    ];
     for &scale in &[1.8, 2.0, 2.2] {
         for psf in psfs {
-            for interp in [Interpolation::Bicubic, Interpolation::Bilinear, Interpolation::Nearest] {
-                let cfg = OperatorConfig { scale, psf, interpolation: interp };
+            for interp in [
+                Interpolation::Bicubic,
+                Interpolation::Bilinear,
+                Interpolation::Nearest,
+            ] {
+                let cfg = OperatorConfig {
+                    scale,
+                    psf,
+                    interpolation: interp,
+                };
                 let t = motions(3, lr, 11);
                 let op = Operator::new(lr, &[lr; 3], &t, None, &cfg).unwrap();
                 check_adjoint(&op, &mut rng);
@@ -66,7 +83,11 @@ fn adjoint_is_exact_with_gains_projective_motion_and_other_frame_sizes() {
         .enumerate()
         .map(|(k, &d)| (k > 0).then(|| Array2::from_shape_fn(d, |(y, x)| 0.6 + 0.01 * (x + 2 * y) as f32)))
         .collect();
-    let cfg = OperatorConfig { scale: 2.2, psf: Psf::Gaussian { sigma: 1.2 }, ..Default::default() };
+    let cfg = OperatorConfig {
+        scale: 2.2,
+        psf: Psf::Gaussian { sigma: 1.2 },
+        ..Default::default()
+    };
     let op = Operator::new(lr, &dims, &t, Some(&gains), &cfg).unwrap();
     check_adjoint(&op, &mut rng);
 }
@@ -77,20 +98,37 @@ fn forward_model_geometry_follows_the_convention() {
     // t must read the HR value at A (u - t), A(p) = S (p + 1/2) - 1/2
     let (lr, scale) = ((16, 16), 1.8);
     let t = vec![Transform::translation(0.4, -0.3)];
-    let cfg = OperatorConfig { scale, psf: Psf::None, interpolation: Interpolation::Bilinear };
+    let cfg = OperatorConfig {
+        scale,
+        psf: Psf::None,
+        interpolation: Interpolation::Bilinear,
+    };
     let op = Operator::new(lr, &[lr], &t, None, &cfg).unwrap();
     let hr = Array2::from_shape_fn(op.hr_dim(), |(y, x)| (2.0 * x as f32) + 0.5 * y as f32);
     let y = op.forward_frame(0, hr.view()).unwrap();
     for (u, v) in [(5usize, 7usize), (8, 3), (10, 10)] {
-        let (px, py) = (scale * (u as f64 - 0.4 + 0.5) - 0.5, scale * (v as f64 + 0.3 + 0.5) - 0.5);
+        let (px, py) = (
+            scale * (u as f64 - 0.4 + 0.5) - 0.5,
+            scale * (v as f64 + 0.3 + 0.5) - 0.5,
+        );
         let want = 2.0 * px + 0.5 * py;
-        assert!((y[[v, u]] as f64 - want).abs() < 1e-3, "({u},{v}): {} vs {want}", y[[v, u]]);
+        assert!(
+            (y[[v, u]] as f64 - want).abs() < 1e-3,
+            "({u},{v}): {} vs {want}",
+            y[[v, u]]
+        );
     }
-    // the support marks pixels that look outside the reference's field of view
-    // (u = 0 sees reference x = -1.2, HR x = -1.46, left of the footprint edge -0.5)
+    // the support marks pixels whose footprint (bilinear: 1 HR pixel, no PSF) leaves
+    // the grid: u = 0 samples HR x = 1.8 (0 - 0.4 + 0.5) - 0.5 = -0.32 (outside),
+    // u = 1 samples 1.48 (inside); a frame shifted by 1.2 LR pixels has u = 1 at
+    // 1.8 (1 - 1.2 + 0.5) - 0.5 = 0.04 (outside) and u = 2 at 1.84 (inside)
+    let s = op.support(0).unwrap();
+    assert_eq!(s[[8, 0]], 0.0);
+    assert_eq!(s[[8, 1]], 1.0);
     let far = Operator::new(lr, &[lr], &[Transform::translation(1.2, 0.0)], None, &cfg).unwrap();
     let s = far.support(0).unwrap();
-    assert_eq!(s[[8, 0]], 0.0);
+    assert_eq!(s[[8, 1]], 0.0);
+    assert_eq!(s[[8, 2]], 1.0);
     assert_eq!(s[[8, 8]], 1.0);
 }
 
@@ -98,14 +136,26 @@ fn forward_model_geometry_follows_the_convention() {
 fn operator_rejects_bad_input() {
     let lr = (10, 10);
     let cfg = OperatorConfig::default();
-    assert!(matches!(Operator::new(lr, &[], &[], None, &cfg), Err(srrecon::Error::NoFrames)));
     assert!(matches!(
-        Operator::new(lr, &[lr], &[Transform::identity(), Transform::identity()], None, &cfg),
+        Operator::new(lr, &[], &[], None, &cfg),
+        Err(srrecon::Error::NoFrames)
+    ));
+    assert!(matches!(
+        Operator::new(
+            lr,
+            &[lr],
+            &[Transform::identity(), Transform::identity()],
+            None,
+            &cfg
+        ),
         Err(srrecon::Error::SizeMismatch { .. })
     ));
     for s in [1.0, 0.5, -2.0, f64::NAN] {
         let c = OperatorConfig { scale: s, ..cfg };
-        assert!(matches!(Operator::new(lr, &[lr], &[Transform::identity()], None, &c), Err(srrecon::Error::InvalidScale(_))));
+        assert!(matches!(
+            Operator::new(lr, &[lr], &[Transform::identity()], None, &c),
+            Err(srrecon::Error::InvalidScale(_))
+        ));
     }
     let mut gain = Array2::from_elem(lr, 1.0f32);
     gain[[2, 3]] = f32::NAN;

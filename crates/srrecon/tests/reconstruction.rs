@@ -30,27 +30,50 @@ struct Burst {
 }
 
 fn burst(lr: (usize, usize), scale: f64, n: usize, psf: Psf, seed: u64) -> Burst {
-    let cfg = OperatorConfig { scale, psf, ..Default::default() };
+    let cfg = OperatorConfig {
+        scale,
+        psf,
+        ..Default::default()
+    };
     let transforms = motions(n, lr, seed);
     let op = Operator::new(lr, &vec![lr; n], &transforms, None, &cfg).unwrap();
     let hr = scene(op.hr_dim());
     let frames = op.forward(hr.view()).unwrap();
-    Burst { hr, frames, transforms, cfg }
+    Burst {
+        hr,
+        frames,
+        transforms,
+        cfg,
+    }
 }
 
 fn ls(iterations: usize) -> Solver {
-    Solver::LeastSquares(LeastSquaresConfig { iterations, tolerance: 1e-6, ..Default::default() })
+    Solver::LeastSquares(LeastSquaresConfig {
+        iterations,
+        tolerance: 1e-6,
+        ..Default::default()
+    })
 }
 
 #[test]
 fn exact_recovery_from_noise_free_frames_at_integer_and_non_integer_factors() {
     for &scale in &[2.0, 1.8, 2.2] {
         let b = burst((48, 56), scale, 8, Psf::Gaussian { sigma: 1.0 }, 5);
-        let cfg = ReconstructionConfig { operator: b.cfg, solver: ls(ITERS), ..Default::default() };
+        let cfg = ReconstructionConfig {
+            operator: b.cfg,
+            solver: ls(ITERS),
+            ..Default::default()
+        };
         let rec = reconstruct(&b.frames, &b.transforms, 0, &cfg).unwrap();
         let bic = bicubic(b.frames[0].view(), scale).unwrap();
-        let (e_sr, e_bic) = (rmse_inner(&rec.image, &b.hr, MARGIN), rmse_inner(&bic, &b.hr, MARGIN));
-        eprintln!("scale {scale}: SR {e_sr:.3}  bicubic {e_bic:.3}  iters {}", rec.solve.iterations);
+        let (e_sr, e_bic) = (
+            rmse_inner(&rec.image, &b.hr, MARGIN),
+            rmse_inner(&bic, &b.hr, MARGIN),
+        );
+        eprintln!(
+            "scale {scale}: SR {e_sr:.3}  bicubic {e_bic:.3}  iters {}",
+            rec.solve.iterations
+        );
         assert!(e_sr < 0.2 * e_bic, "scale {scale}: SR {e_sr} vs bicubic {e_bic}");
         assert!(rec.frames.iter().all(|f| !f.dropped && f.residual_rms < 1.0));
     }
@@ -64,7 +87,12 @@ fn conjugate_gradients_beat_steepest_descent() {
     let sys = System::new(&op, &b.frames, &w).unwrap();
     let x0 = bicubic(b.frames[0].view(), 2.0).unwrap();
     let run = |method, iterations| {
-        let c = LeastSquaresConfig { method, iterations, tolerance: 0.0, tikhonov: 0.0 };
+        let c = LeastSquaresConfig {
+            method,
+            iterations,
+            tolerance: 0.0,
+            tikhonov: 0.0,
+        };
         least_squares(&sys, x0.view(), &c).unwrap().1
     };
     let sd = run(LeastSquaresMethod::SteepestDescent, 30);
@@ -75,8 +103,14 @@ fn conjugate_gradients_beat_steepest_descent() {
     }
     let sd_final = sd.objective[30];
     let cg_reach = cg.objective.iter().position(|&v| v <= sd_final).unwrap();
-    eprintln!("SD 30 iterations: {sd_final:.3e}; CG reaches it after {cg_reach}; CG 30: {:.3e}", cg.objective[30]);
-    assert!(cg_reach * 2 <= 30, "CG needed {cg_reach} iterations to match SD's 30");
+    eprintln!(
+        "SD 30 iterations: {sd_final:.3e}; CG reaches it after {cg_reach}; CG 30: {:.3e}",
+        cg.objective[30]
+    );
+    assert!(
+        cg_reach * 2 <= 30,
+        "CG needed {cg_reach} iterations to match SD's 30"
+    );
     assert!(cg.objective[30] < 0.5 * sd_final);
 }
 
@@ -84,16 +118,31 @@ fn conjugate_gradients_beat_steepest_descent() {
 fn one_outlier_frame_is_dropped_and_does_not_spoil_the_result() {
     let lr = (48, 48);
     let b = burst(lr, 1.8, 8, Psf::Gaussian { sigma: 2f64.sqrt() }, 21);
-    let noisy: Vec<Image> = b.frames.iter().enumerate().map(|(k, f)| add_noise(f, 2.0, 100 + k as u64)).collect();
+    let noisy: Vec<Image> = b
+        .frames
+        .iter()
+        .enumerate()
+        .map(|(k, f)| add_noise(f, 2.0, 100 + k as u64))
+        .collect();
     let mut bad = noisy.clone();
     // frame 5 shows a different scene (a mis-registered or foreign frame)
     bad[5] = bad[5].slice(ndarray::s![..;-1, ..]).to_owned();
     for solver in [Solver::Robust(RobustConfig::default()), ls(12)] {
-        let cfg = ReconstructionConfig { operator: b.cfg, solver, ..Default::default() };
+        let cfg = ReconstructionConfig {
+            operator: b.cfg,
+            solver,
+            ..Default::default()
+        };
         let clean = reconstruct(&noisy, &b.transforms, 0, &cfg).unwrap();
         let with_outlier = reconstruct(&bad, &b.transforms, 0, &cfg).unwrap();
-        let (e_clean, e_bad) = (rmse_inner(&clean.image, &b.hr, MARGIN), rmse_inner(&with_outlier.image, &b.hr, MARGIN));
-        eprintln!("{solver:?}\n clean {e_clean:.3}  with outlier {e_bad:.3}  {:?}", with_outlier.frames[5]);
+        let (e_clean, e_bad) = (
+            rmse_inner(&clean.image, &b.hr, MARGIN),
+            rmse_inner(&with_outlier.image, &b.hr, MARGIN),
+        );
+        eprintln!(
+            "{solver:?}\n clean {e_clean:.3}  with outlier {e_bad:.3}  {:?}",
+            with_outlier.frames[5]
+        );
         assert!(with_outlier.frames[5].dropped, "{:?}", with_outlier.frames[5]);
         assert!(with_outlier.frames.iter().filter(|f| f.dropped).count() == 1);
         assert!(e_bad < 1.15 * e_clean, "clean {e_clean} vs outlier {e_bad}");
@@ -119,9 +168,16 @@ fn illumination_compensation_removes_per_frame_gains() {
             })
         })
         .collect();
-    let base = ReconstructionConfig { operator: b.cfg, solver: ls(30), ..Default::default() };
+    let base = ReconstructionConfig {
+        operator: b.cfg,
+        solver: ls(30),
+        ..Default::default()
+    };
     let plain = reconstruct(&lit, &b.transforms, 0, &base).unwrap();
-    let comp_cfg = ReconstructionConfig { illumination: Some(Default::default()), ..base };
+    let comp_cfg = ReconstructionConfig {
+        illumination: Some(Default::default()),
+        ..base
+    };
     let comp = reconstruct(&lit, &b.transforms, 0, &comp_cfg).unwrap();
     let reference = reconstruct(&b.frames, &b.transforms, 0, &base).unwrap();
     let (e_plain, e_comp, e_ref) = (
@@ -132,32 +188,134 @@ fn illumination_compensation_removes_per_frame_gains() {
     eprintln!("uncompensated {e_plain:.3}  compensated {e_comp:.3}  unlit {e_ref:.3}");
     assert!(e_comp < 0.5 * e_plain);
     assert!(e_comp < e_ref + 1.0);
-    assert!(comp.frames[1].gain_range.is_some_and(|(lo, hi)| lo < 0.95 && hi <= 1.05));
+    assert!(
+        comp.frames[1]
+            .gain_range
+            .is_some_and(|(lo, hi)| lo < 0.95 && hi <= 1.05)
+    );
 }
 
 #[test]
 fn bad_input_returns_typed_errors() {
     let b = burst((24, 24), 2.0, 3, Psf::None, 1);
-    let cfg = ReconstructionConfig { operator: b.cfg, solver: ls(2), ..Default::default() };
+    let cfg = ReconstructionConfig {
+        operator: b.cfg,
+        solver: ls(2),
+        ..Default::default()
+    };
     assert!(matches!(reconstruct(&[], &[], 0, &cfg), Err(Error::NoFrames)));
-    assert!(matches!(reconstruct(&b.frames, &b.transforms[..2], 0, &cfg), Err(Error::SizeMismatch { .. })));
+    assert!(matches!(
+        reconstruct(&b.frames, &b.transforms[..2], 0, &cfg),
+        Err(Error::SizeMismatch { .. })
+    ));
     for scale in [1.0, 0.7, 0.0, -1.0, f64::INFINITY] {
-        let c = ReconstructionConfig { operator: OperatorConfig { scale, ..b.cfg }, ..cfg };
-        assert!(matches!(reconstruct(&b.frames, &b.transforms, 0, &c), Err(Error::InvalidScale(_))), "{scale}");
+        let c = ReconstructionConfig {
+            operator: OperatorConfig { scale, ..b.cfg },
+            ..cfg
+        };
+        assert!(
+            matches!(
+                reconstruct(&b.frames, &b.transforms, 0, &c),
+                Err(Error::InvalidScale(_))
+            ),
+            "{scale}"
+        );
     }
     let mut nan = b.frames.clone();
     nan[2][[3, 4]] = f32::NAN;
-    assert!(matches!(reconstruct(&nan, &b.transforms, 0, &cfg), Err(Error::NonFinite { index: 2, x: 4, y: 3, .. })));
+    assert!(matches!(
+        reconstruct(&nan, &b.transforms, 0, &cfg),
+        Err(Error::NonFinite {
+            index: 2,
+            x: 4,
+            y: 3,
+            ..
+        })
+    ));
     let mut inf = b.frames.clone();
     inf[1][[0, 0]] = f32::INFINITY;
-    assert!(matches!(reconstruct(&inf, &b.transforms, 0, &cfg), Err(Error::NonFinite { index: 1, .. })));
+    assert!(matches!(
+        reconstruct(&inf, &b.transforms, 0, &cfg),
+        Err(Error::NonFinite { index: 1, .. })
+    ));
     let mut empty = b.frames.clone();
     empty[1] = Image::zeros((0, 5));
-    assert!(matches!(reconstruct(&empty, &b.transforms, 0, &cfg), Err(Error::Empty { .. })));
-    assert!(matches!(reconstruct(&b.frames, &b.transforms, 3, &cfg), Err(Error::InvalidParameter { .. })));
-    let singular = vec![Transform::identity(), Transform::identity(), Transform::affine(0.0, 0.0, 0.0, 0.0, 1.0, 1.0)];
+    assert!(matches!(
+        reconstruct(&empty, &b.transforms, 0, &cfg),
+        Err(Error::Empty { .. })
+    ));
+    assert!(matches!(
+        reconstruct(&b.frames, &b.transforms, 3, &cfg),
+        Err(Error::InvalidParameter { .. })
+    ));
+    let singular = vec![
+        Transform::identity(),
+        Transform::identity(),
+        Transform::affine(0.0, 0.0, 0.0, 0.0, 1.0, 1.0),
+    ];
     assert!(reconstruct(&b.frames, &singular, 0, &cfg).is_err());
-    let bad_solver = ReconstructionConfig { solver: Solver::Robust(RobustConfig { iterations: 0, ..Default::default() }), ..cfg };
-    assert!(matches!(reconstruct(&b.frames, &b.transforms, 0, &bad_solver), Err(Error::InvalidParameter { .. })));
-    assert!(matches!(bicubic(Image::zeros((0, 0)).view(), 2.0), Err(Error::Empty { .. })));
+    let bad_solver = ReconstructionConfig {
+        solver: Solver::Robust(RobustConfig {
+            iterations: 0,
+            ..Default::default()
+        }),
+        ..cfg
+    };
+    assert!(matches!(
+        reconstruct(&b.frames, &b.transforms, 0, &bad_solver),
+        Err(Error::InvalidParameter { .. })
+    ));
+    assert!(matches!(
+        bicubic(Image::zeros((0, 0)).view(), 2.0),
+        Err(Error::Empty { .. })
+    ));
+}
+
+#[test]
+fn robust_btv_descends_and_conjugate_gradients_go_further() {
+    use srrecon::regularize::BtvConfig;
+    use srrecon::robust::{RobustMethod, robust};
+    let b = burst((40, 40), 1.8, 6, Psf::Gaussian { sigma: 1.0 }, 13);
+    let noisy: Vec<Image> = b
+        .frames
+        .iter()
+        .enumerate()
+        .map(|(k, f)| add_noise(f, 4.0, 50 + k as u64))
+        .collect();
+    let op = Operator::new((40, 40), &[(40, 40); 6], &b.transforms, None, &b.cfg).unwrap();
+    let w: Vec<Array2<f32>> = (0..6).map(|k| op.support(k).unwrap()).collect();
+    let sys = System::new(&op, &noisy, &w).unwrap();
+    let x0 = bicubic(noisy[0].view(), 1.8).unwrap();
+    let run = |method| {
+        let c = RobustConfig {
+            method,
+            iterations: 15,
+            tolerance: 0.0,
+            btv: Some(BtvConfig {
+                weight: 0.05,
+                ..Default::default()
+            }),
+            ..Default::default()
+        };
+        robust(&sys, x0.view(), &c).unwrap()
+    };
+    let (x_sd, sd) = run(RobustMethod::SteepestDescent);
+    let (x_cg, cg) = run(RobustMethod::ConjugateGradient);
+    for r in [&sd, &cg] {
+        assert!(
+            r.objective.windows(2).all(|p| p[1] <= p[0] * (1.0 + 1e-5)),
+            "{:?}",
+            r.objective
+        );
+    }
+    assert!(cg.objective.last() < sd.objective.last());
+    // both improve on the bicubic start against the truth
+    let e0 = rmse_inner(&x0, &b.hr, MARGIN);
+    let (e_sd, e_cg) = (rmse_inner(&x_sd, &b.hr, MARGIN), rmse_inner(&x_cg, &b.hr, MARGIN));
+    eprintln!(
+        "bicubic {e0:.3}  SD {e_sd:.3}  NCG {e_cg:.3}  objectives {:?} {:?}",
+        sd.objective.last(),
+        cg.objective.last()
+    );
+    assert!(e_sd < e0 && e_cg < e0);
 }

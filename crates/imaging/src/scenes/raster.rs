@@ -14,9 +14,9 @@
 use ndarray::Axis;
 use rayon::prelude::*;
 
+use super::MAX_FIELD_FREQUENCY;
 use super::dice::Dice;
 use super::noise::Fbm;
-use super::MAX_FIELD_FREQUENCY;
 use crate::image::Image;
 
 /// The sub-sample offsets of an `s x s` grid inside a pixel, relative to its centre.
@@ -271,6 +271,9 @@ impl Paint {
     }
 }
 
+/// Rows per band of the shape index of [`Drawing::paint_over`].
+const BAND_ROWS: usize = 16;
+
 /// A shape with its paint and cached bounding box.
 #[derive(Debug, Clone)]
 struct Item {
@@ -316,8 +319,27 @@ impl Drawing {
     pub(crate) fn paint_over(&self, img: &mut Image, s: usize) {
         let s = s.max(1);
         let cols = img.ncols();
+        if cols == 0 {
+            return;
+        }
+        let rows = img.nrows();
         let offs = sample_offsets(s);
         let ss = s * s;
+        // Index the shapes by bands of rows (in drawing order, so painter's order holds
+        // within a band): a row then visits only the shapes that can reach it.
+        let mut bands: Vec<Vec<usize>> = vec![Vec::new(); rows.div_ceil(BAND_ROWS)];
+        for (k, it) in self.items.iter().enumerate() {
+            let (_, by0, _, by1) = it.bbox;
+            if by1 < -0.5 || by0 > rows as f64 - 0.5 {
+                continue;
+            }
+            // rows whose pixel square [r − ½, r + ½] meets [by0, by1]
+            let r0 = (by0 - 0.5).ceil().max(0.0) as usize;
+            let r1 = ((by1 + 0.5).floor().max(0.0) as usize).min(rows - 1);
+            for band in bands.iter_mut().take(r1 / BAND_ROWS + 1).skip(r0 / BAND_ROWS) {
+                band.push(k);
+            }
+        }
         img.axis_iter_mut(Axis(0))
             .into_par_iter()
             .enumerate()
@@ -326,7 +348,8 @@ impl Drawing {
                 // per-row scratch: the samples of every pixel, and which pixels were touched
                 let mut samples = vec![0.0f32; cols * ss];
                 let mut touched = vec![false; cols];
-                for it in &self.items {
+                let band: &[usize] = bands.get(r / BAND_ROWS).map_or(&[], |b| b.as_slice());
+                for it in band.iter().filter_map(|&k| self.items.get(k)) {
                     let (bx0, by0, bx1, by1) = it.bbox;
                     if by1 < yc - 0.5 || by0 > yc + 0.5 || bx1 < -0.5 || bx0 > cols as f64 - 0.5 {
                         continue;

@@ -42,7 +42,11 @@ pub fn texture(dim: (usize, usize), seed: u64) -> Image {
             cell *= 0.5;
         }
         // a few straight edges (man-made structure)
-        let e = if ((x * 0.7 + y * 0.3) / 23.0).floor() as i64 % 2 == 0 { 0.25 } else { 0.0 };
+        let e = if ((x * 0.7 + y * 0.3) / 23.0).floor() as i64 % 2 == 0 {
+            0.25
+        } else {
+            0.0
+        };
         (40.0 + 110.0 * v + 80.0 * e) as f32
     })
 }

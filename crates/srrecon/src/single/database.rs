@@ -75,7 +75,7 @@ impl TrainingConfig {
         if self.overlap == 0 || self.overlap >= self.hr_patch {
             return bad("overlap", self.overlap as f64, "must be in 1..hr_patch");
         }
-        if self.feature_window < self.hr_patch || (self.feature_window - self.hr_patch) % 2 != 0 {
+        if self.feature_window < self.hr_patch || !(self.feature_window - self.hr_patch).is_multiple_of(2) {
             return bad(
                 "feature_window",
                 self.feature_window as f64,
@@ -209,14 +209,15 @@ impl PatchDatabase {
             let keep: Vec<usize> = (0..config.max_examples)
                 .map(|i| i * n / config.max_examples)
                 .collect();
-            features = keep
-                .iter()
-                .flat_map(|&i| features[i * d..(i + 1) * d].to_vec())
-                .collect();
-            targets = keep
-                .iter()
-                .flat_map(|&i| targets[i * p..(i + 1) * p].to_vec())
-                .collect();
+            let (mut f, mut t) = (
+                Vec::with_capacity(keep.len() * d),
+                Vec::with_capacity(keep.len() * p),
+            );
+            for &i in &keep {
+                f.extend_from_slice(&features[i * d..(i + 1) * d]);
+                t.extend_from_slice(&targets[i * p..(i + 1) * p]);
+            }
+            (features, targets) = (f, t);
             n = keep.len();
         }
         let (mean, basis) = pca(&features, d, n)?;

@@ -149,6 +149,16 @@ fn database_round_trips_through_a_file() {
 }
 
 #[test]
+fn max_examples_subsamples_evenly() {
+    let cfg = TrainingConfig {
+        max_examples: 500,
+        ..config(2.0)
+    };
+    let db = PatchDatabase::train(&training_images()[..2], &cfg).expect("train");
+    assert_eq!(db.len(), 500);
+}
+
+#[test]
 fn bad_inputs_give_typed_errors() {
     assert!(matches!(
         PatchDatabase::train(&[], &config(2.0)),

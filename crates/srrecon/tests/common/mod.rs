@@ -61,7 +61,12 @@ pub fn motions(n: usize, lr: (usize, usize), seed: u64) -> Vec<Transform> {
 
 pub fn rmse(a: &Image, b: &Image) -> f64 {
     assert_eq!(a.dim(), b.dim());
-    (a.iter().zip(b.iter()).map(|(a, b)| ((a - b) as f64).powi(2)).sum::<f64>() / a.len() as f64).sqrt()
+    (a.iter()
+        .zip(b.iter())
+        .map(|(a, b)| ((a - b) as f64).powi(2))
+        .sum::<f64>()
+        / a.len() as f64)
+        .sqrt()
 }
 
 /// RMSE over the interior (a border of `m` pixels left out).

@@ -1,0 +1,254 @@
+//! `hqimage superres FRAME... --scale S --out HR`: multi-frame super-resolution
+//! (DESIGN.md). Frames are registered to the reference with `--register` (default
+//! phase, affine) unless `--transforms T.json` gives `{"matrices": [H_0, H_1, ...]}`
+//! with `H_k` mapping reference LR pixel coordinates to frame k's.
+//!
+//! Colour: by default the luma (BT.601 Y) is reconstructed with the multi-frame method
+//! and the chroma (Cb, Cr) of the reference frame is up-scaled bicubically, since the
+//! eye sees detail mostly in luma; `--channels all` reconstructs R, G and B each with
+//! the multi-frame method (same transforms, three times the work).
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use clap::{Args, ValueEnum};
+use imaging::geometry::Transform;
+use imaging::warp::Interpolation;
+use imaging::{ColorImage, Image, Model};
+use ndarray::{Array3, Axis};
+use register::Method;
+use srrecon::{Pipeline, PipelineConfig, PipelineOutput};
+
+use crate::error::{CliError, CliResult};
+use crate::output::{check_output, write_atomic};
+
+/// Which channels of a colour burst the multi-frame method reconstructs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum Channels {
+    /// Luma by super-resolution, chroma of the reference by bicubic interpolation.
+    Luma,
+    /// Every RGB channel by super-resolution.
+    All,
+}
+
+/// Arguments of `hqimage superres`.
+#[derive(Debug, Args)]
+pub struct SuperresArgs {
+    /// The low-resolution frames (same size).
+    #[arg(required = true, num_args = 1..)]
+    pub frames: Vec<PathBuf>,
+    /// Magnification (> 1; non-integer allowed, e.g. 1.8 or 2.2).
+    #[arg(long)]
+    pub scale: f64,
+    /// Output image.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Index of the reference frame, whose grid the output is aligned with.
+    #[arg(long, default_value_t = 0)]
+    pub reference: usize,
+    /// Registration method: phase, gd or ransac.
+    #[arg(long = "register", default_value = "phase")]
+    pub method: Method,
+    /// Model of the frame-to-reference transforms.
+    #[arg(long, default_value = "affine")]
+    pub model: Model,
+    /// Known transforms {"matrices": [H_0, ...]} (reference LR -> frame k LR); replaces registration.
+    #[arg(long, value_name = "T.json")]
+    pub transforms: Option<PathBuf>,
+    /// Channels of a colour burst to reconstruct with the multi-frame method.
+    #[arg(long, value_enum, default_value = "luma")]
+    pub channels: Channels,
+    /// Print one JSON object on stdout.
+    #[arg(long)]
+    pub json: bool,
+    /// Replace OUT if it exists.
+    #[arg(long)]
+    pub force: bool,
+}
+
+fn read_transforms(path: &Path, n: usize) -> CliResult<Vec<Transform>> {
+    let text = std::fs::read_to_string(path).map_err(|e| CliError::input(&path.display().to_string(), e))?;
+    #[derive(serde::Deserialize)]
+    struct File {
+        matrices: Vec<[[f64; 3]; 3]>,
+    }
+    let f: File = serde_json::from_str(&text).map_err(|e| CliError::input(&path.display().to_string(), e))?;
+    if f.matrices.len() != n {
+        return Err(CliError::Usage(format!(
+            "{}: {} matrices for {n} frames",
+            path.display(),
+            f.matrices.len()
+        )));
+    }
+    f.matrices
+        .into_iter()
+        .map(|m| Transform::from_matrix(m).map_err(|e| CliError::input("--transforms", e)))
+        .collect()
+}
+
+/// BT.601 full-range RGB -> (Y, Cb, Cr) planes.
+fn to_ycbcr(c: &ColorImage) -> [Image; 3] {
+    let (h, w, _) = c.dim();
+    let mut out = [Image::zeros((h, w)), Image::zeros((h, w)), Image::zeros((h, w))];
+    for y in 0..h {
+        for x in 0..w {
+            let (r, g, b) = (c[[y, x, 0]], c[[y, x, 1]], c[[y, x, 2]]);
+            out[0][[y, x]] = 0.299 * r + 0.587 * g + 0.114 * b;
+            out[1][[y, x]] = 128.0 - 0.168_736 * r - 0.331_264 * g + 0.5 * b;
+            out[2][[y, x]] = 128.0 + 0.5 * r - 0.418_688 * g - 0.081_312 * b;
+        }
+    }
+    out
+}
+
+fn from_ycbcr(y: &Image, cb: &Image, cr: &Image) -> ColorImage {
+    let (h, w) = y.dim();
+    Array3::from_shape_fn((h, w, 3), |(r, c, k)| {
+        let (l, u, v) = (y[[r, c]], cb[[r, c]] - 128.0, cr[[r, c]] - 128.0);
+        match k {
+            0 => l + 1.402 * v,
+            1 => l - 0.344_136 * u - 0.714_136 * v,
+            _ => l + 1.772 * u,
+        }
+    })
+}
+
+fn classify(e: srrecon::Error) -> CliError {
+    use srrecon::Error as E;
+    match e {
+        E::NoFrames | E::SizeMismatch { .. } | E::InvalidScale(_) | E::Empty { .. } | E::NonFinite { .. } => {
+            CliError::input("bad input", e)
+        }
+        other => CliError::processing("super-resolution failed", other),
+    }
+}
+
+/// Runs `hqimage superres`.
+pub fn run(args: &SuperresArgs) -> CliResult<()> {
+    if !(args.scale.is_finite() && args.scale > 1.0) {
+        return Err(CliError::Usage(format!("--scale {} must be > 1", args.scale)));
+    }
+    if args.reference >= args.frames.len() {
+        return Err(CliError::Usage(format!(
+            "--reference {} but only {} frames",
+            args.reference,
+            args.frames.len()
+        )));
+    }
+    if !matches!(args.method, Method::Phase | Method::Gd | Method::Ransac) {
+        return Err(CliError::Usage("--register must be phase, gd or ransac".into()));
+    }
+    let inputs: Vec<&Path> = args.frames.iter().map(PathBuf::as_path).collect();
+    check_output(&args.out, &inputs, args.force)?;
+    let colour: Vec<ColorImage> = args
+        .frames
+        .iter()
+        .map(|p| imaging::io::load_color(p).map_err(|e| CliError::input("cannot read frame", e)))
+        .collect::<CliResult<_>>()?;
+    let is_colour = colour.iter().any(|c| {
+        let (a, b) = (c.index_axis(Axis(2), 0), c.index_axis(Axis(2), 1));
+        a != b || c.index_axis(Axis(2), 2) != a
+    });
+    let grey: Vec<Image> = colour
+        .iter()
+        .map(|c| imaging::image::to_grey(c.view()).map_err(|e| CliError::input("frame", e)))
+        .collect::<CliResult<_>>()?;
+
+    let mut cfg = PipelineConfig {
+        reference: args.reference,
+        ..Default::default()
+    };
+    cfg.registration = register::Config::new(args.method, args.model);
+    cfg.reconstruction.operator.scale = args.scale;
+    let pipeline = Pipeline::new(cfg);
+    let t0 = Instant::now();
+    let pb = crate::progress::bar(grey.len() as u64, "super-resolving");
+    let luma: PipelineOutput = match &args.transforms {
+        Some(p) => {
+            let t = read_transforms(p, grey.len())?;
+            pipeline.run_with_transforms(&grey, &t)
+        }
+        None => pipeline.run(&grey),
+    }
+    .map_err(classify)?;
+    pb.set_position(grey.len() as u64);
+    let transforms: Vec<Transform> = luma.frames.iter().map(|f| f.transform).collect();
+    let result = if !is_colour {
+        None
+    } else {
+        match args.channels {
+            Channels::Luma => {
+                let reference = &colour[args.reference];
+                let ycc = to_ycbcr(reference);
+                let up = |p: &Image| {
+                    imaging::resample::resize(p.view(), args.scale, Interpolation::Bicubic)
+                        .map_err(|e| CliError::processing("resize", e))
+                };
+                let (cb, cr) = (up(&ycc[1])?, up(&ycc[2])?);
+                if cb.dim() != luma.image.dim() {
+                    return Err(CliError::Processing("chroma and luma grids differ".into()));
+                }
+                Some(from_ycbcr(&luma.image, &cb, &cr))
+            }
+            Channels::All => {
+                let (h, w) = luma.image.dim();
+                let mut out = Array3::zeros((h, w, 3));
+                for c in 0..3 {
+                    let ch: Vec<Image> = colour
+                        .iter()
+                        .map(|f| f.index_axis(Axis(2), c).to_owned())
+                        .collect();
+                    let o = pipeline.run_with_transforms(&ch, &transforms).map_err(classify)?;
+                    out.index_axis_mut(Axis(2), c).assign(&o.image);
+                }
+                Some(out)
+            }
+        }
+    };
+    pb.finish_and_clear();
+    let time_ms = t0.elapsed().as_secs_f64() * 1e3;
+    write_atomic(&args.out, |tmp| {
+        let depth = imaging::io::BitDepth::Eight;
+        match &result {
+            Some(c) => imaging::io::save_color(tmp, c.view(), depth),
+            None => imaging::io::save_grey(tmp, luma.image.view(), depth),
+        }
+        .map_err(|e| CliError::input("cannot write output", e))
+    })?;
+    let (h, w) = luma.image.dim();
+    if args.json {
+        let frames: Vec<serde_json::Value> = luma
+            .frames
+            .iter()
+            .map(|f| {
+                serde_json::json!({
+                    "matrix": f.transform.matrix(),
+                    "converged": f.registration.as_ref().map(|r| r.converged),
+                    "registration_error": f.registration_error,
+                    "weight": f.report.weight,
+                    "dropped": f.report.dropped,
+                    "reason": f.report.reason,
+                })
+            })
+            .collect();
+        let v = serde_json::json!({
+            "output": args.out.display().to_string(),
+            "width": w,
+            "height": h,
+            "scale": args.scale,
+            "reference": args.reference,
+            "frames": frames,
+            "time_ms": time_ms,
+        });
+        println!("{v}");
+    } else {
+        let used = luma.frames.iter().filter(|f| !f.report.dropped).count();
+        eprintln!(
+            "wrote {} ({w}x{h}) from {used} of {} frames in {:.0} ms",
+            args.out.display(),
+            luma.frames.len(),
+            time_ms
+        );
+    }
+    Ok(())
+}

@@ -1,0 +1,98 @@
+//! `hqimage superres`: given transforms, output grid, JSON and exit codes.
+
+use std::path::PathBuf;
+use std::process::Command;
+
+use imaging::Transform;
+
+fn bin() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_hqimage"))
+}
+
+fn scratch(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("hqimage-sr-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+/// Four 48x40 frames of a scene seen at quarter-pixel shifts, with their true matrices.
+fn burst(dir: &std::path::Path) -> (Vec<PathBuf>, PathBuf, imaging::Image) {
+    let hr = imaging::scenes::render(imaging::scenes::Scene::Text, (80, 96), 3).unwrap();
+    let shifts = [(0.0, 0.0), (0.5, 0.0), (0.0, 0.5), (0.5, 0.5)];
+    let mut paths = Vec::new();
+    let mut mats = Vec::new();
+    for (k, &(dx, dy)) in shifts.iter().enumerate() {
+        // frame k LR(x) = scene seen through H_k: x_k = H_k x_ref with H_k a shift (dx, dy)
+        let h = Transform::translation(dx, dy);
+        let hr_h = h.rescaled(2.0).unwrap();
+        let warped = imaging::warp::warp(hr.view(), &hr_h.inverse().unwrap(), hr.dim(), &Default::default())
+            .unwrap()
+            .image;
+        let lr = imaging::resample::decimate(warped.view(), 2.0, &imaging::resample::Psf::Box { width: 2.0 })
+            .unwrap();
+        let p = dir.join(format!("f{k}.png"));
+        imaging::io::save_grey(&p, lr.view(), imaging::io::BitDepth::Eight).unwrap();
+        paths.push(p);
+        mats.push(*h.matrix());
+    }
+    let t = dir.join("t.json");
+    std::fs::write(&t, serde_json::json!({ "matrices": mats }).to_string()).unwrap();
+    (paths, t, hr)
+}
+
+#[test]
+fn superres_with_known_transforms_beats_bicubic() {
+    let d = scratch("known");
+    let (frames, t, hr) = burst(&d);
+    let out = d.join("hr.png");
+    let o = bin()
+        .arg("superres")
+        .args(&frames)
+        .args(["--scale", "2", "--json", "--out"])
+        .arg(&out)
+        .arg("--transforms")
+        .arg(&t)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).expect("one JSON object");
+    assert_eq!(v["width"], 96);
+    assert_eq!(v["height"], 80);
+    assert_eq!(v["frames"].as_array().unwrap().len(), 4);
+    let sr = imaging::io::load_grey(&out).unwrap();
+    let lr0 = imaging::io::load_grey(&frames[0]).unwrap();
+    let bic = imaging::resample::resize(lr0.view(), 2.0, imaging::warp::Interpolation::Bicubic).unwrap();
+    let inner = ndarray::s![6..74, 6..90];
+    let e_sr = imaging::metrics::rmse(sr.slice(inner), hr.slice(inner)).unwrap();
+    let e_bic = imaging::metrics::rmse(bic.slice(inner), hr.slice(inner)).unwrap();
+    assert!(e_sr < 0.8 * e_bic, "SR {e_sr} vs bicubic {e_bic}");
+}
+
+#[test]
+fn superres_bad_usage_exits_2() {
+    let d = scratch("bad");
+    let (frames, _t, _) = burst(&d);
+    let out = d.join("hr.png");
+    let run = |extra: &[&str]| {
+        bin()
+            .arg("superres")
+            .args(&frames)
+            .arg("--out")
+            .arg(&out)
+            .args(extra)
+            .output()
+            .unwrap()
+            .status
+            .code()
+    };
+    assert_eq!(run(&["--scale", "1"]), Some(2));
+    assert_eq!(run(&["--scale", "2", "--reference", "9"]), Some(2));
+    let bad = d.join("bad.json");
+    std::fs::write(&bad, r#"{"matrices": [[[1,0,0],[0,1,0],[0,0,1]]]}"#).unwrap();
+    assert_eq!(
+        run(&["--scale", "2", "--transforms", bad.to_str().unwrap()]),
+        Some(2)
+    );
+    assert!(!out.exists());
+}
