@@ -75,8 +75,9 @@ fn datasets(root: &Path, spec: Option<&Path>) -> Result<(), String> {
     let out = root.join("datasets/generated/registration");
     let t0 = std::time::Instant::now();
     let m = datasets::generate_registration(&spec, &out)?;
-    let sr = root.join("datasets/generated/superres");
-    superres::generate(&sr)?;
+    let generated = root.join("datasets/generated");
+    superres::generate(&generated)?;
+    let sr = generated.join("superres");
     println!("super-resolution sets in {}", sr.display());
     let mut counts = std::collections::BTreeMap::<&str, usize>::new();
     for p in &m.pairs {
@@ -103,10 +104,7 @@ fn tables(root: &Path, check: bool) -> Result<bool, String> {
     print!("{md}");
     write_result(root, "registration.md", &md)?;
     figures.extend(figs);
-    let md = superres::tables(
-        &generated.join("superres"),
-        &root.join("docs/results/superres.md"),
-    )?;
+    let md = superres::tables(&generated, &root.join("docs/results/superres.md"))?;
     print!("{md}");
     if !check {
         return Ok(true);

@@ -168,7 +168,7 @@ pub fn run(dir: &Path) -> Result<(String, Vec<Figure>), String> {
         .map(|&(i, meth)| {
             let o = run_one(dir, &m, i, meth);
             let k = done.fetch_add(1, Ordering::Relaxed) + 1;
-            if k % 100 == 0 {
+            if k.is_multiple_of(100) {
                 eprintln!(
                     "  registration: {k}/{} runs ({:.0} s)",
                     jobs.len(),
