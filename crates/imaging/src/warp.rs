@@ -75,6 +75,23 @@ pub fn keys_weights(t: f32) -> [f32; 4] {
     ]
 }
 
+/// Mirrors an integer index into `0..n` about the edge pixel centres (`-1 -> 1`,
+/// `n -> n - 2`), the whole-sample symmetric extension of [`Border::Reflect`]. Any `i`
+/// is accepted; `n <= 1` maps everything to 0.
+#[inline]
+pub fn reflect_index(i: isize, n: usize) -> usize {
+    let last = n as isize - 1;
+    if last <= 0 {
+        return 0;
+    }
+    let period = 2 * last;
+    let mut k = i.rem_euclid(period);
+    if k > last {
+        k = period - k;
+    }
+    k as usize
+}
+
 /// Maps an integer index into `0..n` by the border mode; `None` for a constant border
 /// outside. `n >= 1`.
 #[inline]
@@ -86,17 +103,7 @@ fn border_index(i: isize, n: usize, border: Border) -> Option<usize> {
     match border {
         Border::Constant(_) => None,
         Border::Replicate => Some(i.clamp(0, last) as usize),
-        Border::Reflect => {
-            if last == 0 {
-                return Some(0);
-            }
-            let period = 2 * last;
-            let mut k = i.rem_euclid(period);
-            if k > last {
-                k = period - k;
-            }
-            Some(k as usize)
-        }
+        Border::Reflect => Some(reflect_index(i, n)),
     }
 }
 

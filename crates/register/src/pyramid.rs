@@ -8,6 +8,7 @@
 
 use imaging::geometry::Transform;
 use imaging::image::Image;
+use imaging::warp::reflect_index as reflect;
 use ndarray::{Array2, ArrayView2, Axis};
 use rayon::prelude::*;
 
@@ -15,20 +16,6 @@ use crate::error::Result;
 
 /// Binomial taps of the half-pixel-centred anti-aliasing filter.
 const TAPS: [f32; 4] = [0.125, 0.375, 0.375, 0.125];
-
-#[inline]
-fn reflect(i: isize, n: usize) -> usize {
-    let last = n as isize - 1;
-    if last <= 0 {
-        return 0;
-    }
-    let period = 2 * last;
-    let mut k = i.rem_euclid(period);
-    if k > last {
-        k = period - k;
-    }
-    k as usize
-}
 
 /// Halves an image (rows and columns, rounding down; at least 1 pixel).
 pub fn downsample(img: ArrayView2<'_, f32>) -> Image {

@@ -123,18 +123,7 @@ impl SplitMix {
 fn binomial5(img: ArrayView2<'_, f32>) -> Image {
     const K: [f32; 5] = [0.0625, 0.25, 0.375, 0.25, 0.0625];
     let (h, w) = img.dim();
-    let refl = |i: isize, n: usize| -> usize {
-        let last = n as isize - 1;
-        if last <= 0 {
-            return 0;
-        }
-        let p = 2 * last;
-        let mut k = i.rem_euclid(p);
-        if k > last {
-            k = p - k;
-        }
-        k as usize
-    };
+    let refl = imaging::warp::reflect_index;
     let mut tmp = Image::zeros((h, w));
     tmp.axis_iter_mut(Axis(0))
         .into_par_iter()
