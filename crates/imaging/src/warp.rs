@@ -81,6 +81,10 @@ pub fn keys_weights(t: f32) -> [f32; 4] {
 #[inline]
 pub fn reflect_index(i: isize, n: usize) -> usize {
     let last = n as isize - 1;
+    // the common case in convolution loops: no division
+    if (0..=last).contains(&i) {
+        return i as usize;
+    }
     if last <= 0 {
         return 0;
     }

@@ -5,24 +5,9 @@
 //! as needed when a kernel is wider than the image. Reflection keeps a smooth image
 //! smooth across the edge, so a zero-mean band-pass filter gives little response there.
 
-/// Maps an integer index into `0..n` by reflection about the edge pixel centres.
-/// `n >= 1`.
-#[inline]
-pub(crate) fn reflect_index(i: isize, n: usize) -> usize {
-    let last = n as isize - 1;
-    if (0..=last).contains(&i) {
-        return i as usize;
-    }
-    if last <= 0 {
-        return 0;
-    }
-    let period = 2 * last;
-    let mut k = i.rem_euclid(period);
-    if k > last {
-        k = period - k;
-    }
-    k as usize
-}
+/// Reflection about the edge pixel centres, shared with `imaging::warp`'s
+/// `Border::Reflect`.
+pub(crate) use imaging::warp::reflect_index;
 
 #[cfg(test)]
 mod tests {
