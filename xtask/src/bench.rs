@@ -79,6 +79,38 @@ pub fn run(root: &Path, only: Option<&str>) -> Result<(), String> {
     for f in &figures {
         md.push_str(&format!("| {} | {:.3} |\n", f.id, f.median_ms));
     }
+    if let Some(python) = std::env::var_os(PEER_PYTHON_VAR) {
+        md.push_str(&peer_section(root, &python)?);
+    }
     print!("{md}");
     crate::write_result(root, "bench.md", &md)
+}
+
+/// Environment variable naming a Python with OpenCV (a scratch environment: OpenCV is
+/// not a dependency of the project); when set, `cargo xtask bench` also times the peer
+/// tool on the register bench's pair right after our benches.
+pub const PEER_PYTHON_VAR: &str = "HQ_PEER_PYTHON";
+
+/// Runs `xtask/peers/opencv_ecc.py` with `python` and returns its table section.
+fn peer_section(root: &Path, python: &std::ffi::OsStr) -> Result<String, String> {
+    let script = root.join("xtask/peers/opencv_ecc.py");
+    eprintln!("xtask bench: {} {}", python.to_string_lossy(), script.display());
+    let out = Command::new(python)
+        .arg(&script)
+        .current_dir(root)
+        .output()
+        .map_err(|e| format!("{PEER_PYTHON_VAR}: cannot run {}: {e}", python.to_string_lossy()))?;
+    if !out.status.success() {
+        return Err(format!(
+            "peer script failed: {}",
+            String::from_utf8_lossy(&out.stderr).trim()
+        ));
+    }
+    Ok(format!(
+        "\n## Peer tools on the `register_affine_512` pair, same run\n\n\
+         `{PEER_PYTHON_VAR}=<python with opencv-python-headless> cargo xtask bench` \
+         (script `xtask/peers/opencv_ecc.py`, median of 9 runs):\n\n\
+         | tool | median (ms) | accuracy |\n|---|---:|---|\n{}",
+        String::from_utf8_lossy(&out.stdout)
+    ))
 }

@@ -104,8 +104,9 @@ fn tables(root: &Path, check: bool) -> Result<bool, String> {
     print!("{md}");
     write_result(root, "registration.md", &md)?;
     figures.extend(figs);
-    let md = superres::tables(&generated, &root.join("docs/results/superres.md"))?;
+    let (md, figs) = superres::tables(&generated, &root.join("docs/results/superres.md"))?;
     print!("{md}");
+    figures.extend(figs);
     if !check {
         return Ok(true);
     }

@@ -15,7 +15,11 @@
 //!   reports `eps_ms` (eq 3.19, mean over frames 1..7) and `eps_re` (RMSE on 0..255).
 //!   SR is `srrecon`'s default — Farsiu's robust L1 without regularisation, as the
 //!   thesis runs it — with the set's PSF (set 2: the mid-range sigma), and on set 3
-//!   with per-frame illumination compensation.
+//!   with per-frame illumination compensation. Further columns give the recommended
+//!   reconstruction, `srrecon::Solver::recommended()` (regularised MAP with weights
+//!   chosen automatically from the estimated noise level; nothing is tuned per set),
+//!   with the true transforms and after phase registration, and on set 2 also with
+//!   the known per-frame blur fields instead of a single PSF.
 //!
 //! `eps_re` leaves out a border of [`EVAL_MARGIN`] HR pixels (seen by fewer frames).
 //! On set 3 every frame, the reference included, is lit differently; only gain *ratios*
@@ -33,12 +37,13 @@ use imaging::io::{BitDepth, load_grey, save_grey};
 use imaging::metrics::{mean_shift_error, rmse};
 use imaging::resample::{Psf, resize};
 use imaging::scenes::{Scene, render};
-use imaging::warp::Interpolation;
+use imaging::warp::{Border, Interpolation, WarpOptions, warp};
 use serde::{Deserialize, Serialize};
 use srrecon::operator::OperatorConfig;
-use srrecon::regularize::BtvConfig;
-use srrecon::robust::{RobustConfig, RobustMethod};
-use srrecon::{Pipeline, PipelineConfig, ReconstructionConfig, Solver};
+use srrecon::robust::RobustConfig;
+use srrecon::{FrameInputs, Pipeline, PipelineConfig, ReconstructionConfig, Solver, reconstruct_with};
+
+use crate::bounds::Figure;
 
 /// Magnification of every set (thesis: "magnified by a factor of 1.8 in all the cases").
 const SCALE: f64 = 1.8;
@@ -57,6 +62,9 @@ const SIGMA_SET1: f64 = std::f64::consts::SQRT_2;
 /// Set 2 blur range: a window of 5..9 pixels read as the ±2 sigma span (95 % of the
 /// mass), sigma = window / 4.
 const SET2_BLUR: (f64, f64) = (5.0 / 4.0, 9.0 / 4.0);
+/// Grey levels per HR pixel of blur sigma in the blur-field PNGs (0..255 holds sigma
+/// 0..5.1 at 16-bit precision).
+pub const BLUR_PNG_SCALE: f32 = 50.0;
 /// Set 3 illumination: darkest/brightest gain ratio range of the radial fall-off.
 const SET3_DARKEST: (f64, f64) = (0.2, 0.4);
 
@@ -83,6 +91,10 @@ pub struct Level {
     pub varying_blur: Option<(f64, f64)>,
     /// The reference frame's gain field (16-bit PNG, gain x 255), if lit.
     pub reference_gain: Option<String>,
+    /// Per-frame blur sigma fields of the varying blur (16-bit PNG, sigma x
+    /// [`BLUR_PNG_SCALE`], on frame k's HR grid), if any.
+    #[serde(default)]
+    pub blur_fields: Option<Vec<String>>,
 }
 
 /// The manifest of the SR data sets.
@@ -189,6 +201,28 @@ pub fn generate(out_dir: &Path) -> Result<(), String> {
                 }
                 None => None,
             };
+            let blur_fields = match sim
+                .truth
+                .iter()
+                .map(|t| t.blur_sigma.as_ref())
+                .collect::<Option<Vec<_>>>()
+            {
+                Some(fields) => {
+                    let mut names = Vec::new();
+                    for (k, f) in fields.iter().enumerate() {
+                        let rel = format!("{lvl_dir}/blur{k}.png");
+                        save_grey(
+                            root.join(&rel),
+                            f.mapv(|v| v * BLUR_PNG_SCALE).view(),
+                            BitDepth::Sixteen,
+                        )
+                        .map_err(err("save blur field"))?;
+                        names.push(rel);
+                    }
+                    Some(names)
+                }
+                None => None,
+            };
             levels.push(Level {
                 set: spec.set,
                 sigma,
@@ -200,6 +234,7 @@ pub fn generate(out_dir: &Path) -> Result<(), String> {
                 psf: spec.model.psf,
                 varying_blur: spec.model.varying_blur,
                 reference_gain,
+                blur_fields,
             });
         }
     }
@@ -207,14 +242,44 @@ pub fn generate(out_dir: &Path) -> Result<(), String> {
     std::fs::write(root.join("manifest.json"), json).map_err(err("write manifest"))
 }
 
+/// Static notes of the SR results page: the error analysis behind the recommended
+/// reconstruction (measured once while developing it; the tables above are live).
+const NOTES: &str = "## Where the error comes from (development measurements)\n\n\
+- **Ill-posedness dominates.** The PSF (σ = √2 HR px) passes almost nothing above 0.3 cycles/HR px, and the \
+  `buildings` scene has much fine texture there: even noise-free frames give ε_re ≈ 0.51–0.54x bicubic on set 1 \
+  (least squares, L1 + BTV). An *oracle* Wiener filter (the truth's own spectrum, ideal uniform sampling, PSF \
+  only — optimistic) reaches 0.51 / 0.67x (set 1, σ 1 / 6), 0.57 / 0.71x (set 2 with the mid PSF) and \
+  0.53 / 0.71x (set 3): the σ = 6 targets (≤ 0.7x) are at or beyond what any linear estimator can do on these sets.\n\
+- **Noise amplification.** Unregularised L1 (and least squares, which diverges past ~30 CG iterations) fits \
+  the noise and model error; the recommended reconstruction is 15–27 % below the L1 column at σ = 1 and \
+  3–8 % at σ = 6.\n\
+- **Model mismatch.** The residual of the truth through the model is 0.3–0.5 grey levels per frame on set 1 \
+  (8-bit quantisation, blur-before-warp); on set 2 the single mid-range PSF leaves 2.0–2.4 grey levels (0.33–0.41 \
+  with the known blur fields, which is what the blur-field column gains); on set 3 the estimated gain fields \
+  leave up to 1.2 grey levels on some frames (0.4 with the true gains) but the true gains did not change ε_re \
+  measurably. The best single PSF for set 2 is the mid-range one (1.5: 0.69x, 1.75: 0.64x at σ 1).\n\
+- **Weights.** Converged BTV alone (L1 or least-squares data), its weight swept on the set itself, never went \
+  below 0.80x on set 3 at σ = 6 (0.78x with an added smoothness term); plain Tikhonov's best weights gave 0.60–0.83x. Stopping CG or NLCG early from the bicubic start is often \
+  2–10 % better than the converged optimum (semi-convergence); the recommended solver runs to convergence \
+  instead, because an iteration count is no principled regulariser. The automatic weights follow \
+  `λ ∝ σ̂² / b̂` (empirical Bayes): on the calibration scenes the best constant was the same at σ 1, 3 and 6, \
+  which the sparsity-style `λ ∝ σ̂` law was not (its best constant grew fourfold from σ 1 to 6).\n\
+- **Noise estimate.** The single-frame estimator reads aliased fine texture as noise at low σ: σ̂ = 1.15–1.30 \
+  for σ = 1.04 here, up to 2x on sharp text; within 5 % at σ ≥ 3.\n";
+
 /// One row of a results table.
 #[derive(Debug, Clone)]
 struct Row {
     sigma: f64,
     bicubic: f64,
     ideal: f64,
-    /// SR with true transforms, L1 + BTV.
-    ideal_btv: f64,
+    /// The recommended reconstruction (MAP) with true transforms: eps_re and the
+    /// estimated noise sigma.
+    ideal_map: (f64, f64),
+    /// MAP with true transforms and the known per-frame blur fields (set 2).
+    ideal_map_field: Option<f64>,
+    /// MAP after phase registration.
+    phase_map: f64,
     /// (eps_ms, eps_re, frames dropped) for RANSAC, GD, phase.
     methods: Vec<(f64, f64, usize)>,
 }
@@ -277,17 +342,48 @@ fn reconstruction_config(level: &Level) -> ReconstructionConfig {
     }
 }
 
-/// The regularised option: robust L1 + bilateral TV, nonlinear CG.
-fn regularised(cfg: &ReconstructionConfig) -> ReconstructionConfig {
+/// The recommended reconstruction with the set's imaging model.
+fn recommended(cfg: &ReconstructionConfig) -> ReconstructionConfig {
     ReconstructionConfig {
-        solver: Solver::Robust(RobustConfig {
-            method: RobustMethod::ConjugateGradient,
-            iterations: SR_ITERATIONS,
-            btv: Some(BtvConfig::default()),
-            ..Default::default()
-        }),
+        solver: Solver::recommended(),
         ..*cfg
     }
+}
+
+/// The per-frame blur fields of `level` (frame k's HR grid), warped onto the
+/// reference's HR grid (`sigma_ref(p) = sigma_k(G_k p)`, `G_k` the HR motion).
+fn blur_fields(
+    root: &Path,
+    level: &Level,
+    truths: &[Transform],
+) -> Result<Option<Vec<Option<Image>>>, String> {
+    let Some(names) = &level.blur_fields else {
+        return Ok(None);
+    };
+    if names.len() != truths.len() {
+        return Err("blur fields do not match the frames".into());
+    }
+    let opts = WarpOptions {
+        interpolation: Interpolation::Bilinear,
+        border: Border::Replicate,
+        mask: false,
+    };
+    names
+        .iter()
+        .zip(truths)
+        .map(|(n, t)| {
+            let f = load_grey(root.join(n))
+                .map_err(err("load blur field"))?
+                .mapv(|v| v / BLUR_PNG_SCALE);
+            let g = t.rescaled(level.scale).map_err(err("blur field transform"))?;
+            Ok(Some(
+                warp(f.view(), &g, f.dim(), &opts)
+                    .map_err(err("warp blur field"))?
+                    .image,
+            ))
+        })
+        .collect::<Result<Vec<_>, String>>()
+        .map(Some)
 }
 
 fn run_level(root: &Path, level: &Level) -> Result<Row, String> {
@@ -321,12 +417,45 @@ fn run_level(root: &Path, level: &Level) -> Result<Row, String> {
     let ideal = Pipeline::new(pcfg.clone())
         .run_with_transforms(&frames, &truths)
         .map_err(err("SR ideal"))?;
-    let ideal_btv = Pipeline::new(PipelineConfig {
-        reconstruction: regularised(&rcfg),
+    let map_cfg = recommended(&rcfg);
+    let ideal_map = Pipeline::new(PipelineConfig {
+        reconstruction: map_cfg,
         ..pcfg.clone()
     })
     .run_with_transforms(&frames, &truths)
-    .map_err(err("SR ideal BTV"))?;
+    .map_err(err("SR ideal MAP"))?;
+    let map_sigma = ideal_map
+        .reconstruction
+        .solve
+        .map
+        .map_or(f64::NAN, |m| m.noise_sigma);
+    let ideal_map_field = match blur_fields(root, level, &truths)? {
+        Some(fields) => {
+            let cfg = ReconstructionConfig {
+                operator: OperatorConfig {
+                    psf: level.psf,
+                    ..map_cfg.operator
+                },
+                ..map_cfg
+            };
+            let inputs = FrameInputs {
+                blur_sigma: Some(&fields),
+                ..Default::default()
+            };
+            let rec =
+                reconstruct_with(&frames, &truths, 0, &inputs, &cfg).map_err(err("SR ideal MAP field"))?;
+            Some(eps_re(&rec.image, &truth)?)
+        }
+        None => None,
+    };
+    let phase_reg = register::Config::new(register::Method::Phase, Model::Affine);
+    let phase_map = Pipeline::new(PipelineConfig {
+        registration: phase_reg.clone(),
+        reconstruction: map_cfg,
+        ..pcfg.clone()
+    })
+    .run_with_registrar(&frames, &phase_reg)
+    .map_err(err("SR phase MAP"))?;
     let (lr_h, lr_w) = frames[0].dim();
     let mut methods = Vec::new();
     for (method, _) in METHODS {
@@ -355,14 +484,16 @@ fn run_level(root: &Path, level: &Level) -> Result<Row, String> {
         sigma: level.sigma,
         bicubic: eps_re(&bic, &truth)?,
         ideal: eps_re(&ideal.image, &truth)?,
-        ideal_btv: eps_re(&ideal_btv.image, &truth)?,
+        ideal_map: (eps_re(&ideal_map.image, &truth)?, map_sigma),
+        ideal_map_field,
+        phase_map: eps_re(&phase_map.image, &truth)?,
         methods,
     })
 }
 
 fn table(rows: &[Row]) -> String {
     let mut s = String::from(
-        "| σ | Bicubic ε_re | Ideal reg. ε_re | RANSAC ε_ms | RANSAC ε_re | GD ε_ms | GD ε_re | Phase ε_ms | Phase ε_re | ideal / bicubic | phase / ideal | Ideal, L1+BTV ε_re | L1+BTV / bicubic |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|\n",
+        "| σ | Bicubic ε_re | Ideal reg. ε_re | RANSAC ε_ms | RANSAC ε_re | GD ε_ms | GD ε_re | Phase ε_ms | Phase ε_re | ideal / bicubic | phase / ideal |\n|---|---|---|---|---|---|---|---|---|---|---|\n",
     );
     for r in rows {
         s += &format!("| {:.2} | {:.3} | {:.3} |", r.sigma, r.bicubic, r.ideal);
@@ -376,32 +507,129 @@ fn table(rows: &[Row]) -> String {
         }
         let phase = r.methods.last().map_or(f64::NAN, |m| m.1);
         s += &format!(
-            " {:.2} | {:+.1} % | {:.3} | {:.2} |\n",
+            " {:.2} | {:+.1} % |\n",
             r.ideal / r.bicubic,
             100.0 * (phase / r.ideal - 1.0),
-            r.ideal_btv,
-            r.ideal_btv / r.bicubic
         );
     }
     s
 }
 
+/// The issue's target for the recommended reconstruction's ratio to bicubic with true
+/// transforms (sets 2 and 3 at sigma 1 and 6).
+fn target(set: u32, sigma: f64) -> Option<f64> {
+    if set == 1 {
+        return None;
+    }
+    if (sigma - 1.0).abs() < 1e-9 {
+        Some(0.6)
+    } else if (sigma - 6.0).abs() < 1e-9 {
+        Some(0.7)
+    } else {
+        None
+    }
+}
+
+fn target_note(ratio: f64, t: Option<f64>) -> String {
+    match t {
+        Some(t) if ratio <= t => format!(" (≤ {t}: met)"),
+        Some(t) => format!(" (≤ {t}: **missed**)"),
+        None => String::new(),
+    }
+}
+
+fn recommended_table(set: u32, rows: &[Row]) -> String {
+    let field = rows.iter().any(|r| r.ideal_map_field.is_some());
+    let mut s = String::from(
+        "| σ | σ̂ (estimated) | Bicubic ε_re | Ideal, L1 / bicubic | Ideal, recommended ε_re | recommended / bicubic |",
+    );
+    if field {
+        s += " Ideal, recommended + blur fields ε_re | + blur fields / bicubic |";
+    }
+    s += " Phase, recommended ε_re | phase recommended / bicubic |\n|---|---|---|---|---|---|";
+    if field {
+        s += "---|---|";
+    }
+    s += "---|---|\n";
+    for r in rows {
+        let t = target(set, r.sigma);
+        let ratio = r.ideal_map.0 / r.bicubic;
+        s += &format!(
+            "| {:.2} | {:.2} | {:.3} | {:.2} | {:.3} | {:.3}{} |",
+            r.sigma,
+            r.ideal_map.1,
+            r.bicubic,
+            r.ideal / r.bicubic,
+            r.ideal_map.0,
+            ratio,
+            target_note(ratio, t)
+        );
+        if let Some(f) = r.ideal_map_field {
+            let fr = f / r.bicubic;
+            s += &format!(" {f:.3} | {fr:.3}{} |", target_note(fr, t));
+        } else if field {
+            s += " – | – |";
+        }
+        s += &format!(" {:.3} | {:.3} |\n", r.phase_map, r.phase_map / r.bicubic);
+    }
+    s
+}
+
+/// The figures of one set for `cargo xtask tables --check`
+/// (`superres/set{N}/s{sigma}/{name}`).
+fn figures(set: u32, rows: &[Row]) -> Vec<Figure> {
+    let mut out = Vec::new();
+    for r in rows {
+        let key = |name: &str| format!("superres/set{set}/s{:.2}/{name}", r.sigma);
+        let phase = r.methods.last().map_or(f64::NAN, |m| m.1);
+        out.push(Figure {
+            key: key("ideal_l1_over_bicubic"),
+            value: r.ideal / r.bicubic,
+        });
+        out.push(Figure {
+            key: key("phase_l1_over_ideal_l1"),
+            value: phase / r.ideal,
+        });
+        out.push(Figure {
+            key: key("ideal_recommended_over_bicubic"),
+            value: r.ideal_map.0 / r.bicubic,
+        });
+        out.push(Figure {
+            key: key("phase_recommended_over_bicubic"),
+            value: r.phase_map / r.bicubic,
+        });
+        if let Some(f) = r.ideal_map_field {
+            out.push(Figure {
+                key: key("ideal_recommended_blur_field_over_bicubic"),
+                value: f / r.bicubic,
+            });
+        }
+    }
+    out
+}
+
 /// Runs the SR experiments on the sets [`generate`] wrote under `gen_dir/superres/`,
-/// writes the Markdown to `out_md` and returns it.
-pub fn tables(gen_dir: &Path, out_md: &Path) -> Result<String, String> {
+/// writes the Markdown to `out_md` and returns it with the figures for the bounds.
+pub fn tables(gen_dir: &Path, out_md: &Path) -> Result<(String, Vec<Figure>), String> {
     let root: PathBuf = gen_dir.join("superres");
     let text = std::fs::read_to_string(root.join("manifest.json"))
         .map_err(err("read superres manifest (run `cargo xtask datasets`)"))?;
     let manifest: Manifest = serde_json::from_str(&text).map_err(err("parse superres manifest"))?;
     let t0 = Instant::now();
+    let mut figs = Vec::new();
     let mut md = String::from("# Multi-frame super-resolution (thesis ch 3.7.3, Table 3.3)\n\n");
     md += &format!(
         "Generated by `cargo xtask tables` from `cargo xtask datasets` (scene `{}`, HR {}x{}, {FRAMES} LR frames, \
          magnification {SCALE}, affine motion). SR: `srrecon` robust L1 without regularisation (the thesis's setting for [34]; \
-         steepest descent, {SR_ITERATIONS} iterations), PSF of the set (set 2: the mid-range sigma); last columns: the \
-         regularised option, L1 + bilateral TV (weight 0.01, window 2) by nonlinear CG; registration: `register` affine, frame 0 the reference. ε_ms: mean shift error (eq 3.19, LR pixels, \
-         mean over frames 1–7); ε_re: RMSE (0..255) against the truth without a {EVAL_MARGIN}-pixel HR border. \
-         \"dropped\": frames the pipeline left out (failed registration or outlying residual).\n\n",
+         steepest descent, {SR_ITERATIONS} iterations), PSF of the set (set 2: the mid-range sigma); registration: `register` affine, \
+         frame 0 the reference. ε_ms: mean shift error (eq 3.19, LR pixels, mean over frames 1–7); ε_re: RMSE (0..255) against the \
+         truth without a {EVAL_MARGIN}-pixel HR border. \"dropped\": frames the pipeline left out (failed registration or outlying residual).\n\n\
+         The second table of each set is the recommended reconstruction, `Solver::recommended()` (the CLI's default): regularised MAP \
+         (`srrecon::map`: Huber data term, BTV + smoothness prior, weights chosen by empirical Bayes from the noise level σ̂ that \
+         `srrecon::noise` estimates from the frames, preconditioned nonlinear CG to convergence). Its constants were calibrated once on \
+         other scenes and set-ups, not on these sets. Targets (issue 5, true transforms, sets 2 and 3): ratio ≤ 0.6 at σ 1 and ≤ 0.7 at σ 6. \
+         Set 2 also shows the recommended reconstruction given the known per-frame blur fields instead of a single PSF \
+         (`srrecon::FrameInputs::blur_sigma`).\n\n",
         manifest.levels.first().map_or("?", |l| l.scene.as_str()),
         HR_DIM.1,
         HR_DIM.0
@@ -423,7 +651,12 @@ pub fn tables(gen_dir: &Path, out_md: &Path) -> Result<String, String> {
                 "Set 3 — uniform blur, a different radial illumination per frame (noise variance 3 = σ 1.73), with illumination compensation"
             }
         };
-        md += &format!("## {title}\n\n{}\n", table(&rows));
+        md += &format!(
+            "## {title}\n\n{}\nRecommended reconstruction:\n\n{}\n",
+            table(&rows),
+            recommended_table(set, &rows)
+        );
+        figs.extend(figures(set, &rows));
         if set == 1 {
             md += "Thesis Table 3.3 (its own scene and sizes):\n\n| σ | Bicubic ε_re | Ideal reg. ε_re | RANSAC ε_ms | RANSAC ε_re | GD ε_ms | GD ε_re | Proposed ε_ms | Proposed ε_re |\n|---|---|---|---|---|---|---|---|---|\n";
             for r in THESIS_TABLE_3_3 {
@@ -441,10 +674,11 @@ pub fn tables(gen_dir: &Path, out_md: &Path) -> Result<String, String> {
             );
         }
     }
-    md += &format!("Run time: {:.1} s.\n", t0.elapsed().as_secs_f64());
+    md += NOTES;
+    md += &format!("\nRun time: {:.1} s.\n", t0.elapsed().as_secs_f64());
     if let Some(dir) = out_md.parent() {
         std::fs::create_dir_all(dir).map_err(err("mkdir results"))?;
     }
     std::fs::write(out_md, &md).map_err(err("write superres.md"))?;
-    Ok(md)
+    Ok((md, figs))
 }

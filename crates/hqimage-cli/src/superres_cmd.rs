@@ -3,6 +3,13 @@
 //! phase, affine) unless `--transforms T.json` gives `{"matrices": [H_0, H_1, ...]}`
 //! with `H_k` mapping reference LR pixel coordinates to frame k's.
 //!
+//! Reconstruction (`--solver`): by default the recommended regularised MAP
+//! reconstruction (`srrecon::Solver::recommended()`: Huber data term, BTV and
+//! smoothness prior with weights chosen automatically from the noise level estimated
+//! from the frames, or given with `--noise SIGMA`), solved to convergence; `--solver l1`
+//! is the thesis's unregularised robust L1 reconstruction after Farsiu et al. (its
+//! Table 3.3 setting), which amplifies noise on noisy bursts.
+//!
 //! Colour: by default the luma (BT.601 Y) is reconstructed with the multi-frame method
 //! and the chroma (Cb, Cr) of the reference frame is up-scaled bicubically, since the
 //! eye sees detail mostly in luma; `--channels all` reconstructs R, G and B each with
@@ -17,7 +24,8 @@ use imaging::warp::Interpolation;
 use imaging::{ColorImage, Image, Model};
 use ndarray::{Array3, Axis};
 use register::Method;
-use srrecon::{Pipeline, PipelineConfig, PipelineOutput};
+use srrecon::map::{MapConfig, NoiseLevel};
+use srrecon::{Pipeline, PipelineConfig, PipelineOutput, Solver};
 
 use crate::error::{CliError, CliResult};
 use crate::output::{check_output, write_atomic};
@@ -29,6 +37,15 @@ pub enum Channels {
     Luma,
     /// Every RGB channel by super-resolution.
     All,
+}
+
+/// The reconstruction method of `hqimage superres`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum SolverChoice {
+    /// Regularised MAP with automatic weights from the noise level (recommended).
+    Map,
+    /// Unregularised robust L1 (Farsiu et al.), the thesis's Table 3.3 setting.
+    L1,
 }
 
 /// Arguments of `hqimage superres`.
@@ -55,6 +72,14 @@ pub struct SuperresArgs {
     /// Known transforms {"matrices": [H_0, ...]} (reference LR -> frame k LR); replaces registration.
     #[arg(long, value_name = "T.json")]
     pub transforms: Option<PathBuf>,
+    /// Reconstruction method: map (regularised, automatic weights; recommended) or l1
+    /// (the thesis's unregularised robust L1).
+    #[arg(long, value_enum, default_value = "map")]
+    pub solver: SolverChoice,
+    /// Noise standard deviation of the frames (grey levels, 0..255 scale) for the map
+    /// solver; default: estimated from the frames.
+    #[arg(long, value_name = "SIGMA")]
+    pub noise: Option<f64>,
     /// Channels of a colour burst to reconstruct with the multi-frame method.
     #[arg(long, value_enum, default_value = "luma")]
     pub channels: Channels,
@@ -138,6 +163,14 @@ pub fn run(args: &SuperresArgs) -> CliResult<()> {
     if !matches!(args.method, Method::Phase | Method::Gd | Method::Ransac) {
         return Err(CliError::Usage("--register must be phase, gd or ransac".into()));
     }
+    if let Some(n) = args.noise {
+        if !(n.is_finite() && n >= 0.0) {
+            return Err(CliError::Usage(format!("--noise {n} must be finite and >= 0")));
+        }
+        if args.solver != SolverChoice::Map {
+            return Err(CliError::Usage("--noise applies to --solver map only".into()));
+        }
+    }
     let inputs: Vec<&Path> = args.frames.iter().map(PathBuf::as_path).collect();
     check_output(&args.out, &inputs, args.force)?;
     let colour: Vec<ColorImage> = args
@@ -160,6 +193,16 @@ pub fn run(args: &SuperresArgs) -> CliResult<()> {
     };
     cfg.registration = register::Config::new(args.method, args.model);
     cfg.reconstruction.operator.scale = args.scale;
+    cfg.reconstruction.solver = match args.solver {
+        SolverChoice::L1 => Solver::default(),
+        SolverChoice::Map => {
+            let mut m = MapConfig::default();
+            if let Some(n) = args.noise {
+                m.noise = NoiseLevel::Known(n);
+            }
+            Solver::Map(m)
+        }
+    };
     let pipeline = Pipeline::new(cfg);
     let t0 = Instant::now();
     let pb = crate::progress::bar(grey.len() as u64, "super-resolving");
@@ -231,12 +274,26 @@ pub fn run(args: &SuperresArgs) -> CliResult<()> {
                 })
             })
             .collect();
+        let map = luma.reconstruction.solve.map.map(|m| {
+            serde_json::json!({
+                "noise_sigma": m.noise_sigma,
+                "btv_weight": m.btv_weight,
+                "tikhonov_weight": m.tikhonov_weight,
+                "edge_epsilon": m.edge_epsilon,
+            })
+        });
         let v = serde_json::json!({
             "output": args.out.display().to_string(),
             "width": w,
             "height": h,
             "scale": args.scale,
             "reference": args.reference,
+            "solver": match args.solver {
+                SolverChoice::Map => "map",
+                SolverChoice::L1 => "l1",
+            },
+            "regularization": map,
+            "iterations": luma.reconstruction.solve.iterations,
             "frames": frames,
             "time_ms": time_ms,
         });

@@ -60,6 +60,12 @@ fn superres_with_known_transforms_beats_bicubic() {
     assert_eq!(v["width"], 96);
     assert_eq!(v["height"], 80);
     assert_eq!(v["frames"].as_array().unwrap().len(), 4);
+    assert_eq!(v["solver"], "map");
+    assert!(
+        v["regularization"]["noise_sigma"]
+            .as_f64()
+            .is_some_and(|s| s > 0.0)
+    );
     let sr = imaging::io::load_grey(&out).unwrap();
     let lr0 = imaging::io::load_grey(&frames[0]).unwrap();
     let bic = imaging::resample::resize(lr0.view(), 2.0, imaging::warp::Interpolation::Bicubic).unwrap();
@@ -67,6 +73,40 @@ fn superres_with_known_transforms_beats_bicubic() {
     let e_sr = imaging::metrics::rmse(sr.slice(inner), hr.slice(inner)).unwrap();
     let e_bic = imaging::metrics::rmse(bic.slice(inner), hr.slice(inner)).unwrap();
     assert!(e_sr < 0.8 * e_bic, "SR {e_sr} vs bicubic {e_bic}");
+}
+
+#[test]
+fn superres_thesis_l1_and_known_noise() {
+    let d = scratch("solvers");
+    let (frames, t, hr) = burst(&d);
+    let inner = ndarray::s![6..74, 6..90];
+    for extra in [&["--solver", "l1"][..], &["--noise", "2"][..]] {
+        let out = d.join("hr.png");
+        let o = bin()
+            .arg("superres")
+            .args(&frames)
+            .args(["--scale", "2", "--json", "--force", "--out"])
+            .arg(&out)
+            .arg("--transforms")
+            .arg(&t)
+            .args(extra)
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let v: serde_json::Value = serde_json::from_slice(&o.stdout).expect("one JSON object");
+        if extra[0] == "--noise" {
+            assert_eq!(v["regularization"]["noise_sigma"], 2.0);
+        } else {
+            assert_eq!(v["solver"], "l1");
+            assert!(v["regularization"].is_null());
+        }
+        let sr = imaging::io::load_grey(&out).unwrap();
+        let lr0 = imaging::io::load_grey(&frames[0]).unwrap();
+        let bic = imaging::resample::resize(lr0.view(), 2.0, imaging::warp::Interpolation::Bicubic).unwrap();
+        let e_sr = imaging::metrics::rmse(sr.slice(inner), hr.slice(inner)).unwrap();
+        let e_bic = imaging::metrics::rmse(bic.slice(inner), hr.slice(inner)).unwrap();
+        assert!(e_sr < 0.8 * e_bic, "{extra:?}: SR {e_sr} vs bicubic {e_bic}");
+    }
 }
 
 #[test]
@@ -88,6 +128,9 @@ fn superres_bad_usage_exits_2() {
     };
     assert_eq!(run(&["--scale", "1"]), Some(2));
     assert_eq!(run(&["--scale", "2", "--reference", "9"]), Some(2));
+    assert_eq!(run(&["--scale", "2", "--noise", "-1"]), Some(2));
+    assert_eq!(run(&["--scale", "2", "--solver", "l1", "--noise", "1"]), Some(2));
+    assert_eq!(run(&["--scale", "2", "--solver", "magic"]), Some(2));
     let bad = d.join("bad.json");
     std::fs::write(&bad, r#"{"matrices": [[[1,0,0],[0,1,0],[0,0,1]]]}"#).unwrap();
     assert_eq!(

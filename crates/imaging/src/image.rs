@@ -22,6 +22,10 @@ pub fn validate(img: ArrayView2<'_, f32>, what: &'static str) -> Result<()> {
     if img.is_empty() {
         return Err(Error::Empty { what });
     }
+    // the common case in one vectorisable pass; the position only when it fails
+    if img.iter().all(|v| v.is_finite()) {
+        return Ok(());
+    }
     for ((y, x), v) in img.indexed_iter() {
         if !v.is_finite() {
             return Err(Error::NonFinite { what, x, y });

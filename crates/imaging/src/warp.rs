@@ -111,6 +111,15 @@ fn border_index(i: isize, n: usize, border: Border) -> Option<usize> {
     }
 }
 
+/// `floor(v)` as an index, for the sample positions of a warp (`|v|` far below
+/// `2^53`). A conversion and a compare: `f64::floor` is a libm call on x86-64 CPUs
+/// without SSE4.1, and warps take it twice per output pixel. Non-finite `v` saturates.
+#[inline]
+fn floor_index(v: f64) -> isize {
+    let t = v as isize;
+    if (t as f64) > v { t - 1 } else { t }
+}
+
 #[inline]
 fn tap(src: &ArrayView2<'_, f32>, yi: isize, xi: isize, border: Border) -> f32 {
     let (h, w) = src.dim();
@@ -137,9 +146,8 @@ pub fn sample(src: &ArrayView2<'_, f32>, x: f64, y: f64, interp: Interpolation, 
     match interp {
         Interpolation::Nearest => tap(src, y.round() as isize, x.round() as isize, border),
         Interpolation::Bilinear => {
-            let (xf, yf) = (x.floor(), y.floor());
-            let (tx, ty) = ((x - xf) as f32, (y - yf) as f32);
-            let (xi, yi) = (xf as isize, yf as isize);
+            let (xi, yi) = (floor_index(x), floor_index(y));
+            let (tx, ty) = ((x - xi as f64) as f32, (y - yi as f64) as f32);
             if xi >= 0 && yi >= 0 && xi + 1 < w as isize && yi + 1 < h as isize {
                 let (xu, yu) = (xi as usize, yi as usize);
                 let a = src[[yu, xu]];
@@ -155,13 +163,22 @@ pub fn sample(src: &ArrayView2<'_, f32>, x: f64, y: f64, interp: Interpolation, 
             (a * (1.0 - tx) + b * tx) * (1.0 - ty) + (c * (1.0 - tx) + d * tx) * ty
         }
         Interpolation::Bicubic => {
-            let (xf, yf) = (x.floor(), y.floor());
-            let wx = keys_weights((x - xf) as f32);
-            let wy = keys_weights((y - yf) as f32);
-            let (xi, yi) = (xf as isize, yf as isize);
+            let (xi, yi) = (floor_index(x), floor_index(y));
+            let wx = keys_weights((x - xi as f64) as f32);
+            let wy = keys_weights((y - yi as f64) as f32);
             let mut acc = 0.0;
             if xi >= 1 && yi >= 1 && xi + 2 < w as isize && yi + 2 < h as isize {
                 let (xu, yu) = (xi as usize - 1, yi as usize - 1);
+                if let Some(data) = src.as_slice() {
+                    // standard layout: four contiguous taps per row
+                    for (j, wyj) in wy.iter().enumerate() {
+                        let start = (yu + j) * w + xu;
+                        if let Some(t) = data.get(start..start + 4) {
+                            acc += wyj * (wx[0] * t[0] + wx[1] * t[1] + wx[2] * t[2] + wx[3] * t[3]);
+                        }
+                    }
+                    return acc;
+                }
                 for (j, wyj) in wy.iter().enumerate() {
                     let row = src.row(yu + j);
                     let mut r = 0.0;
@@ -180,6 +197,155 @@ pub fn sample(src: &ArrayView2<'_, f32>, x: f64, y: f64, interp: Interpolation, 
                 acc += wyj * r;
             }
             acc
+        }
+    }
+}
+
+/// Output pixels whose weights [`bicubic_affine_row`] computes together.
+const WARP_LANES: usize = 8;
+
+/// The hot loop of registration: one output row of an affine bicubic warp from a
+/// standard-layout source, `out[x] = src(ax x + u0, cx x + v0)`. Positions and Keys
+/// weights are computed for [`WARP_LANES`] pixels at a time (structure of arrays, so
+/// they vectorise); interior samples then read four contiguous taps per source row,
+/// samples near the border go through [`sample`].
+fn bicubic_affine_row(
+    src: &ArrayView2<'_, f32>,
+    data: &[f32],
+    affine: (f64, f64, f64, f64),
+    out: &mut [f32],
+    border: Border,
+) {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") {
+        // SAFETY: AVX2 support was detected at run time just above.
+        return unsafe { bicubic_affine_row_avx2(src, data, affine, out, border) };
+    }
+    bicubic_affine_row_body(src, data, affine, out, border)
+}
+
+/// [`bicubic_affine_row_body`] compiled for AVX2.
+///
+/// # Safety
+/// The CPU must support AVX2.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn bicubic_affine_row_avx2(
+    src: &ArrayView2<'_, f32>,
+    data: &[f32],
+    affine: (f64, f64, f64, f64),
+    out: &mut [f32],
+    border: Border,
+) {
+    bicubic_affine_row_body(src, data, affine, out, border)
+}
+
+#[inline(always)]
+fn bicubic_affine_row_body(
+    src: &ArrayView2<'_, f32>,
+    data: &[f32],
+    (ax, u0, cx, v0): (f64, f64, f64, f64),
+    out: &mut [f32],
+    border: Border,
+) {
+    let (h, w) = src.dim();
+    let (wi, hi) = (w as isize, h as isize);
+    for (c, chunk) in out.chunks_mut(WARP_LANES).enumerate() {
+        let x0 = c * WARP_LANES;
+        let mut base = [0usize; WARP_LANES];
+        let mut inside = [false; WARP_LANES];
+        let mut pos = [(0.0f64, 0.0f64); WARP_LANES];
+        let (mut tx, mut ty) = ([0.0f32; WARP_LANES], [0.0f32; WARP_LANES]);
+        for l in 0..WARP_LANES {
+            let x = (x0 + l) as f64;
+            let (u, v) = (ax * x + u0, cx * x + v0);
+            let (xi, yi) = (floor_index(u), floor_index(v));
+            pos[l] = (u, v);
+            tx[l] = (u - xi as f64) as f32;
+            ty[l] = (v - yi as f64) as f32;
+            inside[l] = xi >= 1 && yi >= 1 && xi + 2 < wi && yi + 2 < hi;
+            base[l] = if inside[l] {
+                (yi as usize - 1) * w + xi as usize - 1
+            } else {
+                0
+            };
+        }
+        let (mut wx, mut wy) = ([[0.0f32; 4]; WARP_LANES], [[0.0f32; 4]; WARP_LANES]);
+        for l in 0..WARP_LANES {
+            wx[l] = keys_weights(tx[l]);
+            wy[l] = keys_weights(ty[l]);
+        }
+        for (l, o) in chunk.iter_mut().enumerate() {
+            if !inside[l] {
+                *o = sample(src, pos[l].0, pos[l].1, Interpolation::Bicubic, border);
+                continue;
+            }
+            // the column sums first (one 4-wide vector operation per source row),
+            // then their dot product with the x weights
+            let mut col = [0.0f32; 4];
+            for (j, &wyj) in wy[l].iter().enumerate() {
+                let start = base[l] + j * w;
+                if let Some(t) = data.get(start..start + 4) {
+                    for (c, &v) in col.iter_mut().zip(t) {
+                        *c += wyj * v;
+                    }
+                }
+            }
+            let wxl = &wx[l];
+            *o = (col[0] * wxl[0] + col[1] * wxl[1]) + (col[2] * wxl[2] + col[3] * wxl[3]);
+        }
+    }
+}
+
+/// Fills one output row `y`: `row[x] = src(h (x, y))`, and the validity mask if
+/// given. Affine transforms step the source position by the first column of `h`
+/// (no division per pixel); projective ones divide per pixel.
+fn warp_row(
+    src: &ArrayView2<'_, f32>,
+    h: &Transform,
+    y: usize,
+    row: &mut ndarray::ArrayViewMut1<'_, f32>,
+    mut mrow: Option<ndarray::ArrayViewMut1<'_, bool>>,
+    opts: &WarpOptions,
+) {
+    let (sh, sw) = src.dim();
+    let (xmax, ymax) = ((sw - 1) as f64, (sh - 1) as f64);
+    let fill = match opts.border {
+        Border::Constant(c) => c,
+        _ => 0.0,
+    };
+    let m = h.matrix();
+    let affine = m[2][0] == 0.0 && m[2][1] == 0.0 && m[2][2] == 1.0;
+    let yf = y as f64;
+    let (u0, v0) = (m[0][1] * yf + m[0][2], m[1][1] * yf + m[1][2]);
+    if affine
+        && mrow.is_none()
+        && opts.interpolation == Interpolation::Bicubic
+        && let (Some(data), Some(out)) = (src.as_slice(), row.as_slice_mut())
+    {
+        bicubic_affine_row(src, data, (m[0][0], u0, m[1][0], v0), out, opts.border);
+        return;
+    }
+    for (x, v) in row.iter_mut().enumerate() {
+        let pos = if affine {
+            let xf = x as f64;
+            Some((m[0][0] * xf + u0, m[1][0] * xf + v0))
+        } else {
+            h.try_apply(x as f64, yf)
+        };
+        match pos {
+            Some((u, w)) => {
+                *v = sample(src, u, w, opts.interpolation, opts.border);
+                if let Some(mr) = mrow.as_mut() {
+                    mr[x] = (0.0..=xmax).contains(&u) && (0.0..=ymax).contains(&w);
+                }
+            }
+            None => {
+                *v = fill;
+                if let Some(mr) = mrow.as_mut() {
+                    mr[x] = false;
+                }
+            }
         }
     }
 }
@@ -210,44 +376,49 @@ pub fn warp(
             what: "warp output size",
         });
     }
-    let (sh, sw) = src.dim();
-    let (xmax, ymax) = ((sw - 1) as f64, (sh - 1) as f64);
-    let fill = match opts.border {
-        Border::Constant(c) => c,
-        _ => 0.0,
-    };
     let mut image = Image::zeros(out_dim);
-    let mut mask = Array2::from_elem(if opts.mask { out_dim } else { (0, 0) }, false);
-    let rows_img = image.axis_iter_mut(Axis(0)).into_par_iter();
-    let fill_row = |y: usize,
-                    row: &mut ndarray::ArrayViewMut1<'_, f32>,
-                    mut mrow: Option<ndarray::ArrayViewMut1<'_, bool>>| {
-        for (x, v) in row.iter_mut().enumerate() {
-            match h.try_apply(x as f64, y as f64) {
-                Some((u, w)) => {
-                    *v = sample(&src, u, w, opts.interpolation, opts.border);
-                    if let Some(m) = mrow.as_mut() {
-                        m[x] = (0.0..=xmax).contains(&u) && (0.0..=ymax).contains(&w);
-                    }
-                }
-                None => *v = fill,
-            }
-        }
-    };
-    if opts.mask {
-        rows_img
-            .zip(mask.axis_iter_mut(Axis(0)).into_par_iter())
-            .enumerate()
-            .for_each(|(y, (mut row, mrow))| fill_row(y, &mut row, Some(mrow)));
-    } else {
-        rows_img
-            .enumerate()
-            .for_each(|(y, mut row)| fill_row(y, &mut row, None));
+    if !opts.mask {
+        fill_rows(&src, h, image.view_mut(), opts);
+        return Ok(Warped { image, mask: None });
     }
+    let mut mask = Array2::from_elem(out_dim, false);
+    image
+        .axis_iter_mut(Axis(0))
+        .into_par_iter()
+        .zip(mask.axis_iter_mut(Axis(0)).into_par_iter())
+        .enumerate()
+        .for_each(|(y, (mut row, mrow))| warp_row(&src, h, y, &mut row, Some(mrow), opts));
     Ok(Warped {
         image,
-        mask: opts.mask.then_some(mask),
+        mask: Some(mask),
     })
+}
+
+fn fill_rows(
+    src: &ArrayView2<'_, f32>,
+    h: &Transform,
+    mut out: ndarray::ArrayViewMut2<'_, f32>,
+    opts: &WarpOptions,
+) {
+    out.axis_iter_mut(Axis(0))
+        .into_par_iter()
+        .enumerate()
+        .for_each(|(y, mut row)| warp_row(src, h, y, &mut row, None, opts));
+}
+
+/// As [`warp`] without the mask, into a caller-provided image of the output size, so
+/// iterative callers (registration) need not allocate one per iteration.
+///
+/// Errors: empty or non-finite source, empty output.
+pub fn warp_into(src: ArrayView2<'_, f32>, h: &Transform, out: &mut Image, opts: &WarpOptions) -> Result<()> {
+    validate(src, "warp source")?;
+    if out.is_empty() {
+        return Err(Error::Empty {
+            what: "warp output size",
+        });
+    }
+    fill_rows(&src, h, out.view_mut(), opts);
+    Ok(())
 }
 
 #[cfg(test)]
@@ -259,6 +430,37 @@ mod tests {
             let (x, y) = (x as f32, y as f32);
             128.0 + 60.0 * (0.21 * x + 0.05 * y).sin() + 40.0 * (0.13 * y - 0.07 * x).cos()
         })
+    }
+
+    #[test]
+    fn floor_index_is_floor() {
+        for v in [-2.5, -2.0, -1e-9, -0.0, 0.0, 0.3, 1.0, 7.999, 1e6 + 0.5] {
+            assert_eq!(floor_index(v), v.floor() as isize, "{v}");
+        }
+    }
+
+    #[test]
+    fn warp_into_matches_warp_and_affine_matches_projective_path() {
+        let img = smooth(40, 50);
+        let h = Transform::affine(1.01, 0.02, -0.015, 0.99, 2.3, -1.7);
+        let opts = WarpOptions::default();
+        let a = warp(img.view(), &h, (30, 45), &opts).unwrap().image;
+        let mut b = Image::zeros((30, 45));
+        warp_into(img.view(), &h, &mut b, &opts).unwrap();
+        assert_eq!(a, b);
+        // a negligible perspective term takes the per-pixel division path, which
+        // must agree
+        let mut m = *h.matrix();
+        m[2][0] = 1e-12;
+        let hp = Transform::from_matrix(m).unwrap();
+        let c = warp(img.view(), &hp, (30, 45), &opts).unwrap().image;
+        let worst = a
+            .iter()
+            .zip(c.iter())
+            .map(|(p, q)| (p - q).abs())
+            .fold(0.0f32, f32::max);
+        assert!(worst < 1e-3, "{worst}");
+        assert!(warp_into(img.view(), &h, &mut Image::zeros((0, 3)), &opts).is_err());
     }
 
     #[test]

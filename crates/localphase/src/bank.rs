@@ -330,6 +330,28 @@ impl GaborBank {
     /// each of the image's shape) so iterative callers need not allocate them again.
     /// Errors: empty or non-finite image, wrong number or shape of buffers.
     pub fn filter_into(&self, img: ArrayView2<'_, f32>, out: &mut [Array2<Complex32>]) -> Result<()> {
+        self.filter_rows_into(img, 1, out)
+    }
+
+    /// As [`GaborBank::filter_into`], for callers that sample the responses on a grid:
+    /// only the image rows that are multiples of `row_step` are produced, row `i` of
+    /// each buffer holding image row `i * row_step`, so the buffers have
+    /// `ceil(rows / row_step)` rows and the image's width. Separable filters then run
+    /// their column pass on those rows only (a step of 2 saves about a quarter of the
+    /// work). Errors: as [`GaborBank::filter_into`], and `row_step == 0`.
+    pub fn filter_rows_into(
+        &self,
+        img: ArrayView2<'_, f32>,
+        row_step: usize,
+        out: &mut [Array2<Complex32>],
+    ) -> Result<()> {
+        if row_step == 0 {
+            return Err(Error::InvalidParameter {
+                name: "row_step",
+                value: 0.0,
+                reason: "must be >= 1",
+            });
+        }
         validate_image(img, "image")?;
         if out.len() != self.len() {
             return Err(Error::SizeMismatch {
@@ -338,8 +360,9 @@ impl GaborBank {
                 got: (out.len(), 1),
             });
         }
+        let out_dim = (img.dim().0.div_ceil(row_step), img.dim().1);
         for o in out.iter() {
-            same_dim("output buffer", img.dim(), o.dim())?;
+            same_dim("output buffer", out_dim, o.dim())?;
         }
         // stage 1: shared row passes and the one forward transform, concurrently
         let mut used = vec![false; self.row_kernels.len()];
@@ -374,12 +397,12 @@ impl GaborBank {
                 match plan {
                     Plan::Separable { row, col } => {
                         if let Some(Some(planes)) = rows.get(*row) {
-                            col_pass_into(planes, col, keep_im, o);
+                            col_pass_into(planes, col, keep_im, o, row_step);
                         }
                     }
                     Plan::Fft { idx, sum } => {
                         if let Some((engine, spectrum, mean)) = &fft {
-                            engine.apply_into(spectrum, *idx, sum * *mean, keep_im, o);
+                            engine.apply_into(spectrum, *idx, sum * *mean, keep_im, o, row_step);
                         }
                     }
                 }
@@ -501,6 +524,36 @@ mod tests {
             assert!(es < 1e-4 && ef < 1e-4, "filter {i}: separable {es}, fft {ef}");
             assert!(max_rel_err(&a[i], &b[i]) < 1e-3);
         }
+    }
+
+    #[test]
+    fn strided_rows_equal_the_full_responses_on_those_rows() {
+        let img = texture(37, 29);
+        let params = [
+            GaborParams::along_x(0.9, 3.0),
+            GaborParams::along_y(1.1, 3.0),
+            GaborParams::oriented(0.8, 0.6, 3.0, 2.0),
+        ];
+        let bank = GaborBank::new(&params, BankOptions::default()).unwrap();
+        let full = bank.filter(img.view()).unwrap();
+        for step in [1, 2, 3] {
+            let rows = 37usize.div_ceil(step);
+            let mut out: Vec<Array2<Complex32>> = (0..3).map(|_| Array2::zeros((rows, 29))).collect();
+            bank.filter_rows_into(img.view(), step, &mut out).unwrap();
+            for (o, f) in out.iter().zip(&full) {
+                for i in 0..rows {
+                    for x in 0..29 {
+                        assert!(
+                            (o[[i, x]] - f[[i * step, x]]).norm() < 1e-4,
+                            "step {step} row {i}"
+                        );
+                    }
+                }
+            }
+        }
+        let mut wrong: Vec<Array2<Complex32>> = (0..3).map(|_| Array2::zeros((37, 29))).collect();
+        assert!(bank.filter_rows_into(img.view(), 2, &mut wrong).is_err());
+        assert!(bank.filter_rows_into(img.view(), 0, &mut wrong).is_err());
     }
 
     #[test]

@@ -185,7 +185,8 @@ impl FftEngine {
 
     /// Filters with FFT filter `idx`: `out = IFFT(spectrum * K_idx)` over the image region,
     /// plus `offset` (the response to the subtracted mean); `keep_im == false` zeroes the
-    /// imaginary part (even filters).
+    /// imaginary part (even filters). Row `k` of `out` receives image row
+    /// `k * row_step`.
     pub fn apply_into(
         &self,
         spectrum: &[Complex32],
@@ -193,6 +194,7 @@ impl FftEngine {
         offset: Complex32,
         keep_im: bool,
         out: &mut Array2<Complex32>,
+        row_step: usize,
     ) {
         let g = self.geo;
         let Some(kspec) = self.spectra.get(idx) else {
@@ -210,7 +212,7 @@ impl FftEngine {
         batched(&self.inv_row, &mut rows);
         out.outer_iter_mut()
             .into_par_iter()
-            .zip(rows.par_chunks(g.pw))
+            .zip(rows.par_chunks(g.pw).step_by(row_step.max(1)))
             .for_each(|(mut o, r)| {
                 for (v, s) in o.iter_mut().zip(&r[g.left..g.left + g.w]) {
                     let s = s + offset;

@@ -46,12 +46,79 @@ pub fn wrap_phase(a: f32) -> f32 {
     if w <= -PI { w + 2.0 * PI } else { w }
 }
 
-/// `arg(z)` in `(-pi, pi]` (`atan2` would give `-pi` for a negative real with `-0.0`
-/// imaginary part).
-#[inline]
+/// `arg(z)` in `(-pi, pi]`; `arg(0) = 0`.
+///
+/// Computed without a libm call, since the registration loops take it millions of
+/// times per image pair: the octant reduction `t = min(|re|, |im|) / max(|re|, |im|)`
+/// in `[0, 1]`, then `atan t = t (1 + a2 t² + … + a16 t¹⁶)` (Abramowitz & Stegun
+/// 4.4.49, absolute error ≤ 2·10⁻⁸ rad), then the octant's reflection. The result is
+/// within 3·10⁻⁷ rad of the exact angle (f32 rounding dominates; `atan2f` is within
+/// about 1·10⁻⁷). Unlike `atan2`, a negative real with a `-0.0` imaginary part gives
+/// `pi`, not `-pi`.
+#[inline(always)]
 pub fn arg(z: Complex32) -> f32 {
-    let a = z.im.atan2(z.re);
-    if a <= -PI { a + 2.0 * PI } else { a }
+    const A: [f32; 8] = [
+        -0.333_331_45,
+        0.199_935_51,
+        -0.142_089,
+        0.106_562_64,
+        -0.075_289_64,
+        0.042_909_61,
+        -0.016_165_737,
+        0.002_866_225_7,
+    ];
+    let (ax, ay) = (z.re.abs(), z.im.abs());
+    let (lo, hi) = if ax >= ay { (ay, ax) } else { (ax, ay) };
+    // selects rather than early returns, so that loops over many values overlap them
+    let t = if hi > 0.0 { lo / hi } else { 0.0 };
+    let t2 = t * t;
+    let mut p = A[7];
+    for &c in A[..7].iter().rev() {
+        p = p * t2 + c;
+    }
+    // plain multiply-adds: `mul_add` is a libm call on CPUs without FMA
+    let mut a = t * (p * t2 + 1.0);
+    if ay > ax {
+        a = std::f32::consts::FRAC_PI_2 - a;
+    }
+    if z.re < 0.0 {
+        a = PI - a;
+    }
+    let a = if z.im < 0.0 { -a } else { a };
+    // NaN in, NaN out (the comparisons above are all false for NaN)
+    if z.re.is_nan() || z.im.is_nan() {
+        f32::NAN
+    } else {
+        a
+    }
+}
+
+/// `out[i] = arg(re[i] + i im[i])` ([`arg`]) over the common length of the slices, on
+/// the widest vector unit the CPU has (the evaluation is branch-free, so it vectorises).
+pub fn arg_into(re: &[f32], im: &[f32], out: &mut [f32]) {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") {
+        // SAFETY: AVX2 support was detected at run time just above.
+        return unsafe { arg_into_avx2(re, im, out) };
+    }
+    arg_into_body(re, im, out)
+}
+
+/// [`arg_into_body`] compiled for AVX2.
+///
+/// # Safety
+/// The CPU must support AVX2.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn arg_into_avx2(re: &[f32], im: &[f32], out: &mut [f32]) {
+    arg_into_body(re, im, out)
+}
+
+#[inline(always)]
+fn arg_into_body(re: &[f32], im: &[f32], out: &mut [f32]) {
+    for ((o, &r), &i) in out.iter_mut().zip(re).zip(im) {
+        *o = arg(Complex32::new(r, i));
+    }
 }
 
 /// Local phase `arg(s)` in `(-pi, pi]` of every response (eq 2.18).
@@ -236,7 +303,7 @@ pub fn local_energy(img: ArrayView2<'_, f32>, sigma: f64) -> Result<Array2<f32>>
     let smooth = |a: ArrayView2<'_, f32>| -> Array2<f32> {
         let rows: Planes = row_pass(a, &g);
         let mut out = Array2::zeros(a.dim());
-        col_pass_into(&rows, &g, false, &mut out);
+        col_pass_into(&rows, &g, false, &mut out, 1);
         out.map(|z| z.re)
     };
     let (m, m2) = rayon::join(|| smooth(centred.view()), || smooth(sq.view()));
@@ -248,6 +315,38 @@ pub fn local_energy(img: ArrayView2<'_, f32>, sigma: f64) -> Result<Array2<f32>>
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn arg_into_matches_arg() {
+        let re: Vec<f32> = (0..1000).map(|i| ((i * 37) % 101) as f32 - 50.0).collect();
+        let im: Vec<f32> = (0..1000).map(|i| ((i * 53) % 97) as f32 - 48.0).collect();
+        let mut out = vec![9.0f32; 1000];
+        arg_into(&re, &im, &mut out);
+        for ((o, &r), &i) in out.iter().zip(&re).zip(&im) {
+            assert!((o - arg(Complex32::new(r, i))).abs() < 1e-6);
+        }
+    }
+
+    #[test]
+    fn arg_matches_the_exact_angle_on_every_octant() {
+        let mut worst = 0.0f64;
+        // a dense sweep of angles and magnitudes spanning many binades
+        for i in 0..200_000 {
+            let theta = -std::f64::consts::PI + 2.0 * std::f64::consts::PI * (i as f64 + 0.5) / 200_000.0;
+            for mag in [1e-20f64, 1e-3, 1.0, 7.5e4] {
+                let z = Complex32::new((mag * theta.cos()) as f32, (mag * theta.sin()) as f32);
+                let exact = (z.im as f64).atan2(z.re as f64);
+                worst = worst.max((arg(z) as f64 - exact).abs());
+            }
+        }
+        assert!(worst < 3e-7, "worst error {worst:e} rad");
+        assert_eq!(arg(Complex32::new(0.0, 0.0)), 0.0);
+        assert_eq!(arg(Complex32::new(1.0, 0.0)), 0.0);
+        assert!((arg(Complex32::new(0.0, 2.0)) - std::f32::consts::FRAC_PI_2).abs() < 1e-7);
+        assert!((arg(Complex32::new(0.0, -2.0)) + std::f32::consts::FRAC_PI_2).abs() < 1e-7);
+        assert_eq!(arg(Complex32::new(-1.0, 0.0)), PI);
+        assert!(arg(Complex32::new(f32::NAN, 1.0)).is_nan());
+    }
 
     #[test]
     fn wrap_lands_in_half_open_interval() {

@@ -331,14 +331,25 @@ fn col_chunk(
 }
 
 /// Convolves the columns of `input` with `k` (reflect border) and writes the complex
-/// result into `out` (`keep_im == false` zeroes the imaginary part: even filters).
-/// Parallel over output rows; `out` has the input's shape.
-pub(crate) fn col_pass_into(input: &Planes, k: &SymKernel, keep_im: bool, out: &mut Array2<Complex32>) {
+/// result into `out` (`keep_im == false` zeroes the imaginary part: even filters) for
+/// the image rows that are multiples of `row_step` (>= 1): row `i` of `out` is image
+/// row `i * row_step`. Parallel over output rows; `out` has the input's width and
+/// `ceil(h / row_step)` rows (more are left untouched).
+pub(crate) fn col_pass_into(
+    input: &Planes,
+    k: &SymKernel,
+    keep_im: bool,
+    out: &mut Array2<Complex32>,
+    row_step: usize,
+) {
     let (h, w) = input.re.dim();
     let r = k.radius() as isize;
+    let step = row_step.max(1);
     out.axis_iter_mut(Axis(0))
         .into_par_iter()
         .enumerate()
+        .map(|(i, row)| (i * step, row))
+        .filter(|(y, _)| *y < h)
         .for_each(|(y, mut out_row)| {
             let Some(out_row) = out_row.as_slice_mut() else {
                 return;
@@ -378,7 +389,7 @@ mod tests {
         let ky = SymKernel::gabor(0.0, 2.0, 5, false, false);
         let rows = row_pass(img.view(), &kx);
         let mut out = Array2::zeros(img.dim());
-        col_pass_into(&rows, &ky, true, &mut out);
+        col_pass_into(&rows, &ky, true, &mut out, 1);
         for y in 0..9 {
             for x in 0..11 {
                 // direct separable reference: rows first, then columns

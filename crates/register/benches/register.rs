@@ -1,9 +1,15 @@
 //! Registration speed: an affine 512x512 pair from the identity, displacement <= 5 px,
-//! local phase and GD (`cargo bench -p register`).
+//! local phase and GD (`cargo bench -p register`), with all cores (rayon's default
+//! pool) and on one thread.
+//!
+//! The pair is also written to `target/bench-pairs/` (16-bit PNGs and the true
+//! matrix), so that peer tools can be timed on exactly the same input:
+//! `python xtask/peers/opencv_ecc.py` (see `docs/results/bench.md`).
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use imaging::geometry::{Model, Transform};
 use imaging::image::Image;
+use imaging::io::{BitDepth, FileFormat, encode_grey};
 use imaging::warp::{WarpOptions, warp};
 use register::{Config, Method, register};
 
@@ -24,10 +30,43 @@ fn pair() -> Result<(Image, Image, Transform), Box<dyn std::error::Error>> {
     Ok((r, m, h))
 }
 
+/// Writes the pair for the peer-tool scripts (best effort: a bench does not fail on
+/// a read-only target directory).
+fn write_pair(r: &Image, m: &Image, h: &Transform) -> Result<(), Box<dyn std::error::Error>> {
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../target/bench-pairs");
+    std::fs::create_dir_all(&dir)?;
+    for (name, img) in [("affine512_ref.png", r), ("affine512_mov.png", m)] {
+        std::fs::write(
+            dir.join(name),
+            encode_grey(img.view(), FileFormat::Png, BitDepth::Sixteen)?,
+        )?;
+    }
+    let rows: Vec<String> = h
+        .matrix()
+        .iter()
+        .map(|row| format!("[{}, {}, {}]", row[0], row[1], row[2]))
+        .collect();
+    std::fs::write(
+        dir.join("affine512_truth.json"),
+        format!(
+            "{{\"matrix\": [{}], \"convention\": \"x_mov = H x_ref\"}}\n",
+            rows.join(", ")
+        ),
+    )?;
+    Ok(())
+}
+
 fn bench(c: &mut Criterion) {
-    let (r, m) = match pair() {
-        Ok((r, m, _)) => (r, m),
+    let (r, m, h) = match pair() {
+        Ok(p) => p,
         Err(e) => panic!("benchmark pair: {e}"),
+    };
+    if let Err(e) = write_pair(&r, &m, &h) {
+        eprintln!("could not write the benchmark pair for peer tools: {e}");
+    }
+    let one_thread = match rayon::ThreadPoolBuilder::new().num_threads(1).build() {
+        Ok(p) => p,
+        Err(e) => panic!("single-thread pool: {e}"),
     };
     let mut g = c.benchmark_group("register_affine_512");
     g.sample_size(20);
@@ -41,6 +80,9 @@ fn bench(c: &mut Criterion) {
         }
         g.bench_function(method.name(), |b| {
             b.iter(|| register(r.view(), m.view(), &cfg).is_ok())
+        });
+        g.bench_function(format!("{}_1thread", method.name()), |b| {
+            b.iter(|| one_thread.install(|| register(r.view(), m.view(), &cfg).is_ok()))
         });
     }
     g.finish();

@@ -64,16 +64,16 @@
 
 use imaging::geometry::{Model, Transform};
 use imaging::image::Image;
-use imaging::warp::{Border, Interpolation, WarpOptions, warp};
+use imaging::warp::{Border, Interpolation, WarpOptions, warp_into};
 use localphase::bank::{BankOptions, GaborBank};
 use localphase::gabor::GaborParams;
-use localphase::phase::arg;
+use localphase::phase::arg_into;
 use ndarray::{Array2, ArrayView2, Axis};
 use num_complex::Complex32;
 use rayon::prelude::*;
 
 use crate::error::{Error, Result};
-use crate::lsq::NormalEquations;
+use crate::lsq::{BlockAccumulator, NormalEquations};
 use crate::motion::{Frame, MAX_DOF, apply_increment, jacobian, project_to_model};
 use crate::pyramid::{Pyramid, from_level, level_count, to_level};
 
@@ -126,9 +126,13 @@ pub struct PhaseConfig {
     pub init: Init,
     /// Frequency stages, low to high: the filter angular frequencies (radians per
     /// pixel of the level) used together in each stage (default
-    /// `[[0.3, 0.45, 0.7, 1.0], [0.4, 0.7, 1.1]]`). Within a stage the higher
+    /// `[[0.3, 0.45, 0.7, 1.0], [0.6, 1.1]]`). Within a stage the higher
     /// frequencies are unwrapped against the lower ones, so the capture range is about
-    /// `±π / (2 ω_min)` pixels and the precision that of the highest frequency.
+    /// `±π / (2 ω_min)` pixels and the precision that of the highest frequency. The
+    /// last stage, the only one below the coarsest level, has two frequencies: with
+    /// `sigma = 3` their bands (about `ω ± 1/σ`) already cover 0.3–1.4 rad/pixel, and
+    /// a third in between measured within 3 % of the same accuracy on the noise,
+    /// blur and illumination sets at 1.5x the cost.
     pub stages: Vec<Vec<f64>>,
     /// Gabor envelope standard deviation along the filter frequency, pixels
     /// (default 3; the thesis uses 4–5).
@@ -141,6 +145,11 @@ pub struct PhaseConfig {
     pub mode: FrequencyMode,
     /// Iteration limit per pyramid level (default 40).
     pub max_iterations: usize,
+    /// Iteration limit on the levels between the coarsest and the finest (default 1).
+    /// The coarsest level captures the motion and the finest iterates to convergence;
+    /// in between, one update brings the estimate well inside the next level's
+    /// capture range, and further iterations there would be redone below anyway.
+    pub intermediate_iterations: usize,
     /// Convergence: the last update moves no image corner more than this at the
     /// finest level, pixels (default 2e-3).
     pub tolerance: f64,
@@ -176,7 +185,9 @@ pub struct PhaseConfig {
     pub band: f64,
     /// Robust reweighting (default [`Robust::Tukey`]).
     pub robust: Robust,
-    /// Robust reweighting passes per iteration after the first plain fit (default 2).
+    /// Robustly weighted fits per iteration (default 2): the first weighted by the
+    /// residuals of the current estimate, each further one by those of the previous
+    /// fit (warm-started IRLS; 0 counts as 1).
     pub irls_sweeps: usize,
     /// Fewest usable pixels at a level, as a fraction of its pixels (default 0.01).
     pub min_used_fraction: f64,
@@ -206,9 +217,11 @@ pub struct PhaseConfig {
     /// Kernel truncation of the Gabor filters in standard deviations (default 3).
     pub truncate: f64,
     /// Local shifts are measured on every `sample_stride`-th pixel in x and y of
-    /// levels larger than 128x128 (default 2). The filter responses are band-limited
-    /// well below the Nyquist frequency of that grid, so little information is lost
-    /// and the per-iteration cost drops about fourfold.
+    /// levels larger than 128x128 (default 3). Neighbouring local shifts are
+    /// correlated over the filter envelope (`sigma`, `sigma_across`), so a sparser
+    /// grid loses little information: on the noise, blur and illumination sets, stride
+    /// 3 measured within 5 % of stride 2's accuracy (stride 4: 10 % worse on `combo`)
+    /// at about half the per-iteration cost.
     pub sample_stride: usize,
 }
 
@@ -218,11 +231,12 @@ impl Default for PhaseConfig {
             max_levels: 6,
             min_level_side: 64,
             init: Init::PhaseCorrelation,
-            stages: vec![vec![0.3, 0.45, 0.7, 1.0], vec![0.4, 0.7, 1.1]],
+            stages: vec![vec![0.3, 0.45, 0.7, 1.0], vec![0.6, 1.1]],
             sigma: 3.0,
             sigma_across: 2.0,
             mode: FrequencyMode::AxisPairs,
             max_iterations: 40,
+            intermediate_iterations: 1,
             tolerance: 2e-3,
             stall_tolerance: 0.02,
             coarse_tolerance: 0.02,
@@ -239,7 +253,7 @@ impl Default for PhaseConfig {
             max_residual: 1.2,
             illumination_sigma: 16.0,
             truncate: 3.0,
-            sample_stride: 2,
+            sample_stride: 3,
             init_max_side: 256,
             max_periodicity: 0.8,
             init_min_peak: 0.1,
@@ -317,6 +331,9 @@ impl PhaseConfig {
                 "must be finite and > 0",
             );
         }
+        if self.intermediate_iterations == 0 {
+            return bad("phase.intermediate_iterations", 0.0, "must be >= 1");
+        }
         if self.sample_stride == 0 {
             return bad("phase.sample_stride", 0.0, "must be >= 1");
         }
@@ -340,20 +357,15 @@ struct Obs {
     w: f32,
 }
 
-/// The constraint `(ax, ay) · δ = b` (pixels) at normalised `(xn, yn)`.
+/// The constraint `(ax, ay) · δ = b` (pixels) at a point whose model Jacobian rows
+/// (normalised frame) are `(jx, jy)`; `s` is the frame's pixel scale.
 #[inline]
-#[allow(clippy::too_many_arguments)]
-fn make_obs(model: Model, xn: f64, yn: f64, ax: f32, ay: f32, b: f32, w: f32, s: f64) -> Obs {
-    let (jx, jy) = jacobian(model, xn, yn);
+fn make_obs(jac: &([f32; MAX_DOF], [f32; MAX_DOF]), ax: f32, ay: f32, b: f32, w: f32, s: f32) -> Obs {
     let mut row = [0.0f32; MAX_DOF];
-    for k in 0..model.dof() {
-        row[k] = (ax as f64 * jx[k] + ay as f64 * jy[k]) as f32;
+    for ((r, &jx), &jy) in row.iter_mut().zip(&jac.0).zip(&jac.1) {
+        *r = ax * jx + ay * jy;
     }
-    Obs {
-        row,
-        b: (b as f64 / s) as f32,
-        w,
-    }
+    Obs { row, b: b / s, w }
 }
 
 /// One filter of a stage: its bank index, unit direction and frequency magnitude.
@@ -371,12 +383,52 @@ struct StageRef {
     /// Direction group of each filter (filters of one direction, ascending ω).
     group: Vec<usize>,
     resp: Vec<Array2<Complex32>>,
-    /// Local frequency vector `(∂φ/∂x, ∂φ/∂y)` of each reference response.
-    freq: Vec<(Array2<f32>, Array2<f32>)>,
+    /// Local frequency vector `(∂φ/∂x, ∂φ/∂y)` of each reference response, on the
+    /// measurement grid (`grid.ny x grid.nx`).
+    freq: Vec<Array2<[f32; 2]>>,
     /// Amplitude threshold per filter.
     thresh: Vec<f32>,
     radius: usize,
+    grid: Grid,
+}
+
+/// The pixels local shifts are measured on: `(first + i stride, first + j stride)`
+/// for `i < nx`, `j < ny`, every one at least the filter radius from the border.
+#[derive(Debug, Clone, Copy)]
+struct Grid {
+    first: usize,
     stride: usize,
+    ny: usize,
+    nx: usize,
+}
+
+impl Grid {
+    fn new((rows, cols): (usize, usize), radius: usize, stride: usize) -> Self {
+        let first = radius.max(1).div_ceil(stride) * stride;
+        let count = |n: usize| {
+            let end = n.saturating_sub(radius.max(1));
+            if end > first {
+                (end - first).div_ceil(stride)
+            } else {
+                0
+            }
+        };
+        Self {
+            first,
+            stride,
+            ny: count(rows),
+            nx: count(cols),
+        }
+    }
+
+    #[inline]
+    fn pixel(&self, i: usize) -> usize {
+        self.first + i * self.stride
+    }
+
+    fn points(&self) -> usize {
+        self.ny * self.nx
+    }
 }
 
 /// Levels with more pixels than this use [`PhaseConfig::sample_stride`].
@@ -430,46 +482,53 @@ fn stage_filters(freqs: &[f64], cfg: &PhaseConfig) -> (Vec<GaborParams>, Vec<Fil
     (params, info)
 }
 
-/// Local frequency of a response along the axis `(ux, uy)` (`(1, 0)` or `(0, 1)`):
-/// the phase advance between the neighbours on either side, halved; computed on the
-/// rows and columns that are multiples of `stride` (zero elsewhere).
-fn local_frequency(s: &Array2<Complex32>, ux: f32, uy: f32, stride: usize) -> Array2<f32> {
-    let (h, w) = s.dim();
-    let mut out = Array2::<f32>::zeros((h, w));
-    // neighbour offset: the axis (or diagonal) nearest the direction
-    let ox = ux.round() as isize;
-    let oy = uy.round() as isize;
-    let step = ((ox * ox + oy * oy) as f32).sqrt().max(1.0);
+/// Local frequency vector of a response on the grid: the phase advance between the
+/// neighbours on either side along x and along y, halved.
+fn local_frequency(s: &Array2<Complex32>, grid: &Grid) -> Array2<[f32; 2]> {
+    let mut out = Array2::from_elem((grid.ny, grid.nx), [0.0f32; 2]);
+    let nx = grid.nx;
     out.axis_iter_mut(Axis(0))
         .into_par_iter()
         .enumerate()
-        .for_each(|(y, mut row)| {
-            let (ya, yb) = (y as isize + oy, y as isize - oy);
-            if y % stride != 0 || ya < 0 || yb < 0 || ya >= h as isize || yb >= h as isize {
-                return;
-            }
-            for (x, v) in row.iter_mut().enumerate().step_by(stride) {
-                let (xa, xb) = (x as isize + ox, x as isize - ox);
-                if xa < 0 || xb < 0 || xa >= w as isize || xb >= w as isize {
-                    continue;
+        .for_each_init(
+            || (vec![0.0f32; 2 * nx], vec![0.0f32; 2 * nx], vec![0.0f32; 2 * nx]),
+            |(re, im, a), (j, mut row)| {
+                let y = grid.pixel(j);
+                for i in 0..nx {
+                    let x = grid.pixel(i);
+                    // the grid keeps every neighbour inside (radius >= 1)
+                    if let (Some(&l), Some(&r), Some(&u), Some(&d)) = (
+                        s.get([y, x - 1]),
+                        s.get([y, x + 1]),
+                        s.get([y - 1, x]),
+                        s.get([y + 1, x]),
+                    ) {
+                        let (zx, zy) = (r * l.conj(), d * u.conj());
+                        (re[2 * i], im[2 * i], re[2 * i + 1], im[2 * i + 1]) = (zx.re, zx.im, zy.re, zy.im);
+                    }
                 }
-                let a = s[[ya as usize, xa as usize]];
-                let b = s[[yb as usize, xb as usize]];
-                *v = 0.5 * arg(a * b.conj()) / step;
-            }
-        });
+                arg_into(re, im, a);
+                for (v, p) in row.iter_mut().zip(a.chunks_exact(2)) {
+                    *v = [0.5 * p[0], 0.5 * p[1]];
+                }
+            },
+        );
     out
 }
 
-fn rms_amplitude(s: &Array2<Complex32>, radius: usize) -> f32 {
-    let (h, w) = s.dim();
-    let (mut sum, mut n) = (0.0f64, 0usize);
-    for y in radius..h.saturating_sub(radius) {
-        for x in radius..w.saturating_sub(radius) {
-            sum += s[[y, x]].norm_sqr() as f64;
-            n += 1;
-        }
-    }
+/// RMS amplitude of a response over the grid.
+fn rms_amplitude(s: &Array2<Complex32>, grid: &Grid) -> f32 {
+    let sum: f64 = (0..grid.ny)
+        .into_par_iter()
+        .map(|j| {
+            let y = grid.pixel(j);
+            (0..grid.nx)
+                .filter_map(|i| s.get([y, grid.pixel(i)]))
+                .map(|v| v.norm_sqr() as f64)
+                .sum::<f64>()
+        })
+        .sum();
+    let n = grid.points();
     if n == 0 {
         0.0
     } else {
@@ -494,18 +553,11 @@ fn prepare_stage(reference: ArrayView2<'_, f32>, freqs: &[f64], cfg: &PhaseConfi
     } else {
         1
     };
-    let freq = resp
-        .iter()
-        .map(|s| {
-            (
-                local_frequency(s, 1.0, 0.0, stride),
-                local_frequency(s, 0.0, 1.0, stride),
-            )
-        })
-        .collect();
+    let grid = Grid::new((rows, cols), radius, stride);
+    let freq = resp.iter().map(|s| local_frequency(s, &grid)).collect();
     let thresh = resp
         .iter()
-        .map(|s| cfg.min_amplitude as f32 * rms_amplitude(s, radius))
+        .map(|s| cfg.min_amplitude as f32 * rms_amplitude(s, &grid))
         .collect();
     let group = (0..info.len())
         .map(|k| k % dirs_per_frequency(cfg.mode))
@@ -518,7 +570,7 @@ fn prepare_stage(reference: ArrayView2<'_, f32>, freqs: &[f64], cfg: &PhaseConfi
         freq,
         thresh,
         radius,
-        stride,
+        grid,
     })
 }
 
@@ -549,21 +601,88 @@ fn normalise_illumination(img: ArrayView2<'_, f32>, sigma: f64) -> Result<Image>
     const MEAN_FLOOR: f64 = 0.05;
     let floor = (MEAN_FLOOR * mean.abs()).max(1e-3) as f32;
     let m = mean as f32;
-    // fine x sits at coarse (x + 0.5) / factor - 0.5 (DESIGN.md resampling grid)
-    let lv = local.view();
+    // Bilinear interpolation of the local mean back to the image grid (fine x sits at
+    // coarse (x + 0.5) / factor - 0.5, DESIGN.md's resampling grid; replicate border),
+    // separably: the taps and weights of each column once, each row's coarse row once.
+    let (ch, cw) = local.dim();
+    let taps = |i: usize, n: usize| -> (usize, usize, f32) {
+        let c = ((i as f64 + 0.5) / factor - 0.5).clamp(0.0, (n - 1) as f64);
+        let i0 = (c as usize).min(n - 1);
+        (i0, (i0 + 1).min(n - 1), (c - i0 as f64) as f32)
+    };
+    let xtaps: Vec<(usize, usize, f32)> = (0..img.dim().1).map(|x| taps(x, cw)).collect();
     let mut out = img.to_owned();
     out.axis_iter_mut(Axis(0))
         .into_par_iter()
         .enumerate()
-        .for_each(|(y, mut row)| {
-            let yc = (y as f64 + 0.5) / factor - 0.5;
-            for (x, v) in row.iter_mut().enumerate() {
-                let xc = (x as f64 + 0.5) / factor - 0.5;
-                let l = imaging::warp::sample(&lv, xc, yc, Interpolation::Bilinear, Border::Replicate);
-                *v = m * *v / l.max(floor);
-            }
-        });
+        .for_each_init(
+            || (vec![0.0f32; cw], vec![0.0f32; xtaps.len()]),
+            |(lrow, lfull), (y, mut row)| {
+                let (y0, y1, wy) = taps(y, ch);
+                for ((l, &a), &b) in lrow.iter_mut().zip(local.row(y0)).zip(local.row(y1)) {
+                    *l = a + wy * (b - a);
+                }
+                for (l, &(x0, x1, wx)) in lfull.iter_mut().zip(&xtaps) {
+                    let (a, b) = (
+                        lrow.get(x0).copied().unwrap_or(m),
+                        lrow.get(x1).copied().unwrap_or(m),
+                    );
+                    *l = (a + wx * (b - a)).max(floor);
+                }
+                // the division in a plain loop of its own, which vectorises
+                for (v, &l) in row.iter_mut().zip(lfull.iter()) {
+                    *v = m * *v / l;
+                }
+            },
+        );
     Ok(out)
+}
+
+/// Per-thread buffers of the observation loop: for every filter and grid pixel of a
+/// row, the squared amplitudes and the phase difference (computed from `re`, `im`,
+/// the components of `s_w s_r*`).
+#[derive(Default)]
+struct RowScratch {
+    ar2: Vec<f32>,
+    aw2: Vec<f32>,
+    re: Vec<f32>,
+    im: Vec<f32>,
+    dphi: Vec<f32>,
+}
+
+impl RowScratch {
+    /// Sizes the buffers for `n` values; every value is written before it is read.
+    fn resize(&mut self, n: usize) {
+        for v in [
+            &mut self.ar2,
+            &mut self.aw2,
+            &mut self.re,
+            &mut self.im,
+            &mut self.dphi,
+        ] {
+            v.resize(n, 0.0);
+        }
+    }
+}
+
+/// One row of one filter's data, for the observation loop.
+struct FilterRow<'a> {
+    /// Reference and warped responses on the image row.
+    sr: &'a [Complex32],
+    sw: &'a [Complex32],
+    /// Local frequency on the grid row.
+    freq: &'a [[f32; 2]],
+    /// Squared amplitude threshold.
+    th2: f32,
+    info: FilterInfo,
+    group: usize,
+}
+
+/// `v.round()` for the small phase-turn counts of unwrapping, without the libm call
+/// `f32::round` is on x86-64 CPUs without SSE4.1 (`|v| < 2^31`).
+#[inline]
+fn round_small(v: f32) -> f32 {
+    ((v.abs() + 0.5) as i32 as f32).copysign(v)
 }
 
 /// Builds the constraints of one iteration into `obs` (cleared first).
@@ -578,73 +697,116 @@ fn observe(
     cfg: &PhaseConfig,
     obs: &mut Vec<Obs>,
 ) {
-    let sc = frame.s;
-    let (rows, cols) = st.resp[0].dim();
+    let sc = frame.s as f32;
     let r = st.radius;
+    let grid = st.grid;
     // keep the filter support inside the reference and the warped support inside
     // the moving image
     let margin = r as f64 + 2.0;
     let (mw, mh) = (mov_dim.1 as f64 - 1.0 - margin, mov_dim.0 as f64 - 1.0 - margin);
     let band = cfg.band as f32;
     let max_phase = cfg.max_phase as f32;
-    let min_conf = cfg.min_confidence as f32;
+    let min_conf2 = (cfg.min_confidence * cfg.min_confidence) as f32;
     let unwrap_tol = cfg.unwrap_tolerance as f32;
     const TAU: f32 = std::f32::consts::TAU;
     let n_f = st.info.len();
-    let st_ = st.stride;
-    let first = r.div_ceil(st_) * st_;
-    let per_row: Vec<Vec<Obs>> = (first..rows.saturating_sub(r))
+    let per_row: Vec<Vec<Obs>> = (0..grid.ny)
         .into_par_iter()
-        .filter(|y| y % st_ == 0)
-        .map(|y| {
-            let mut out = Vec::new();
-            for x in (first..cols.saturating_sub(r)).step_by(st_) {
+        .map_init(RowScratch::default, |scr: &mut RowScratch, j| {
+            let y = grid.pixel(j);
+            let mut out = Vec::with_capacity(2 * grid.nx);
+            // this row of every filter's data, looked up once
+            let rows: Vec<FilterRow<'_>> = (0..n_f)
+                .filter_map(|k| {
+                    Some(FilterRow {
+                        sr: st.resp.get(k)?.row(y).to_slice()?,
+                        sw: warped.get(k)?.row(y / grid.stride).to_slice()?,
+                        freq: st.freq.get(k)?.row(j).to_slice()?,
+                        th2: st.thresh.get(k)? * st.thresh.get(k)?,
+                        info: *st.info.get(k)?,
+                        group: *st.group.get(k)?,
+                    })
+                })
+                .collect();
+            if rows.len() != n_f {
+                return out;
+            }
+            // First, branch-free over the row: squared amplitudes and phase difference
+            // of every filter at every grid pixel (independent evaluations the CPU can
+            // overlap); then the accept/unwrap decisions per pixel.
+            let nx = grid.nx;
+            scr.resize(n_f * nx);
+            for (k, fr) in rows.iter().enumerate() {
+                for i in 0..nx {
+                    let x = grid.pixel(i);
+                    // a pixel outside the responses (not on a valid grid) reads zero
+                    // amplitude and is rejected
+                    let (sr, sw) = match (fr.sr.get(x), fr.sw.get(x)) {
+                        (Some(&sr), Some(&sw)) => (sr, sw),
+                        _ => (Complex32::new(0.0, 0.0), Complex32::new(0.0, 0.0)),
+                    };
+                    let z = sw * sr.conj();
+                    let at = k * nx + i;
+                    scr.ar2[at] = sr.norm_sqr();
+                    scr.aw2[at] = sw.norm_sqr();
+                    scr.re[at] = z.re;
+                    scr.im[at] = z.im;
+                }
+            }
+            arg_into(&scr.re, &scr.im, &mut scr.dphi);
+            for i in 0..grid.nx {
+                let x = grid.pixel(i);
                 let Some((u, v)) = h.try_apply(x as f64, y as f64) else {
                     continue;
                 };
                 if !(u >= margin && v >= margin && u <= mw && v <= mh) {
                     continue;
                 }
-                let mut any = false;
                 // running shift estimate per direction, for unwrapping the higher
                 // frequencies against the lower ones (filters come in ascending ω)
                 let mut acc_d = [0.0f32; 4];
                 let mut acc_w = [0.0f32; 4];
                 let (mut a11, mut a12, mut a22, mut b1, mut b2) = (0.0f32, 0.0f32, 0.0f32, 0.0f32, 0.0f32);
-                for (k, wresp) in warped.iter().enumerate().take(n_f) {
-                    let sr = st.resp[k][[y, x]];
-                    let sw = wresp[[y, x]];
-                    let (ar, aw) = (sr.norm(), sw.norm());
-                    if ar <= st.thresh[k] || aw <= st.thresh[k] {
+                // Every test is evaluated and a rejected filter gets weight zero: the
+                // outcomes are data-dependent, and branches on them mispredict.
+                for (k, fr) in rows.iter().enumerate() {
+                    let at = k * nx + i;
+                    let (Some(&[fx, fy]), Some(&ar2), Some(&aw2), Some(&dphi0), Some(g)) = (
+                        fr.freq.get(i),
+                        scr.ar2.get(at),
+                        scr.aw2.get(at),
+                        scr.dphi.get(at),
+                        (fr.group < acc_w.len()).then_some(fr.group),
+                    ) else {
                         continue;
-                    }
-                    let conf = (ar / aw).min(aw / ar);
-                    if conf < min_conf {
-                        continue;
-                    }
-                    let (fx, fy) = (st.freq[k].0[[y, x]], st.freq[k].1[[y, x]]);
-                    let (ux, uy) = (st.info[k].ux, st.info[k].uy);
+                    };
+                    // squared amplitudes: the tests and the weight need no roots
+                    let th2 = fr.th2;
+                    let (lo2, hi2) = if ar2 <= aw2 { (ar2, aw2) } else { (aw2, ar2) };
                     // local frequency along the filter direction
-                    let om = fx * ux + fy * uy;
-                    let w0 = st.info[k].omega;
-                    if !(om > (1.0 - band) * w0 && om < (1.0 + band) * w0) {
-                        continue;
-                    }
-                    let g = st.group[k];
-                    let mut dphi = arg(sw * sr.conj());
-                    if acc_w[g] > 0.0 {
-                        let pred = om * acc_d[g] / acc_w[g];
-                        let turns = ((pred - dphi) / TAU).round();
-                        dphi += TAU * turns;
-                        if (dphi - pred).abs() > unwrap_tol {
-                            continue;
-                        }
-                    } else if dphi.abs() > max_phase {
-                        continue;
-                    }
-                    let wgt = conf * ar * aw;
-                    // shift along the filter direction, for unwrapping the next filter
-                    acc_d[g] += wgt * om * om * (dphi / om);
+                    let om = fx * fr.info.ux + fy * fr.info.uy;
+                    let w0 = fr.info.omega;
+                    // unwrap against the lower frequencies of this direction, if any
+                    let has = acc_w[g] > 0.0;
+                    let pred = if has { om * acc_d[g] / acc_w[g] } else { 0.0 };
+                    let dphi = dphi0 + TAU * round_small((pred - dphi0) / TAU);
+                    let phase_ok = if has {
+                        (dphi - pred).abs() <= unwrap_tol
+                    } else {
+                        dphi.abs() <= max_phase
+                    };
+                    // amplitudes above threshold; confidence r = min(|s_r|/|s_w|,
+                    // |s_w|/|s_r|) compared squared; local frequency within the band
+                    let ok = (ar2 > th2)
+                        & (aw2 > th2)
+                        & (lo2 >= min_conf2 * hi2)
+                        & (om > (1.0 - band) * w0)
+                        & (om < (1.0 + band) * w0)
+                        & phase_ok;
+                    // r |s_r| |s_w| = min(|s_r|², |s_w|²)
+                    let wgt = if ok { lo2 } else { 0.0 };
+                    // shift along the filter direction (times ω² w), for the next filter
+                    acc_d[g] += wgt * om * dphi;
                     acc_w[g] += wgt * om * om;
                     // the constraint ∇φ · d = Δφ with inverse-variance weight |s|²
                     a11 += wgt * fx * fx;
@@ -652,12 +814,10 @@ fn observe(
                     a22 += wgt * fy * fy;
                     b1 += wgt * fx * dphi;
                     b2 += wgt * fy * dphi;
-                    any = true;
-                }
-                if !any {
-                    continue;
                 }
                 let (xn, yn) = frame.to_norm(x as f64, y as f64);
+                let (jx, jy) = jacobian(model, xn, yn);
+                let jac = (jx.map(|v| v as f32), jy.map(|v| v as f32));
                 // The pixel's 2x2 normal equations A d = b, entered into the global
                 // fit as the two rows of its Cholesky factor (L^T d = L^-1 b), which
                 // carries exactly the same information as the individual filters.
@@ -679,7 +839,7 @@ fn observe(
                 } else {
                     (l11 / n1, l21 / n1)
                 };
-                out.push(make_obs(model, xn, yn, d1x, d1y, z1 / n1, n1 * n1, sc));
+                out.push(make_obs(&jac, d1x, d1y, z1 / n1, n1 * n1, sc));
                 // Relative size below which the second direction is unconstrained at
                 // this pixel (aperture problem): only the first row is kept.
                 const APERTURE_RTOL: f32 = 1e-3;
@@ -687,7 +847,7 @@ fn observe(
                     let l22 = l22sq.sqrt();
                     let z2 = (b2 - l21 * z1) / l22;
                     let (d2x, d2y) = if swap { (1.0, 0.0) } else { (0.0, 1.0) };
-                    out.push(make_obs(model, xn, yn, d2x, d2y, z2 / l22, l22 * l22, sc));
+                    out.push(make_obs(&jac, d2x, d2y, z2 / l22, l22 * l22, sc));
                 }
             }
             out
@@ -724,83 +884,94 @@ fn robust_weight(kind: Robust, u: f64) -> f64 {
 
 /// Weighted (and robustly reweighted) fit of the increment to the constraints.
 /// Returns the parameters, the weighted RMS residual (pixels) and the count used.
+///
+/// IRLS, warm-started: the first fit is already weighted by the robust multipliers
+/// of the residuals of the current estimate (`p = 0`, i.e. the local shifts `b`
+/// themselves), each further fit by those of the previous fit; there are
+/// [`PhaseConfig::irls_sweeps`] fits in all ([`Robust::None`]: one plain fit).
+/// Residuals are standardised, `u = e sqrt(w)`, and scaled by their MAD (so the
+/// scale of the weights cancels). `std_resid` holds `u` between fits; `scratch` is
+/// for the median selection.
 fn fit_increment(
     obs: &[Obs],
     model: Model,
     frame: &Frame,
     cfg: &PhaseConfig,
-    robust_mult: &mut Vec<f32>,
+    std_resid: &mut Vec<f32>,
     scratch: &mut Vec<f32>,
 ) -> Result<(Vec<f64>, f64, usize)> {
     let n = model.dof();
-    robust_mult.clear();
-    robust_mult.resize(obs.len(), 1.0);
-    let sweeps = if cfg.robust == Robust::None {
-        0
-    } else {
-        cfg.irls_sweeps
+    let robust = cfg.robust != Robust::None;
+    let fits = if robust { cfg.irls_sweeps.max(1) } else { 1 };
+    let resid = |o: &Obs, p: &[f32; MAX_DOF]| -> f32 {
+        let mut e = o.b;
+        for (r, v) in o.row.iter().zip(p) {
+            e -= r * v;
+        }
+        e
     };
-    let resid =
-        |o: &Obs, p: &[f64]| -> f64 { o.b as f64 - (0..n).map(|k| o.row[k] as f64 * p[k]).sum::<f64>() };
     // Observations per parallel work unit.
     const CHUNK: usize = 4096;
+    // Consistency factor of the MAD for Gaussian residuals.
+    const MAD_TO_SIGMA: f64 = 1.4826;
+    // The MAD is taken over at most this many residuals (evenly spaced): plenty for a
+    // scale estimate, and the selection stays cheap on large images.
+    const MAD_SAMPLES: usize = 16_384;
+    let mad_step = obs.len().div_ceil(MAD_SAMPLES).max(1);
+    // standardised residuals of `p`, and their robust scale
+    let mut standardise = |p: &[f32; MAX_DOF], u: &mut Vec<f32>| -> f64 {
+        u.clear();
+        u.par_extend(obs.par_iter().map(|o| resid(o, p) * o.w.sqrt()));
+        scratch.clear();
+        scratch.extend(u.iter().step_by(mad_step).map(|v| v.abs()));
+        let mid = scratch.len() / 2;
+        let mad = if scratch.is_empty() {
+            0.0
+        } else {
+            *scratch.select_nth_unstable_by(mid, f32::total_cmp).1 as f64
+        };
+        (MAD_TO_SIGMA * mad).max(1e-12)
+    };
+    let mut p32 = [0.0f32; MAX_DOF];
+    let mut scale = if robust {
+        Some(standardise(&p32, std_resid))
+    } else {
+        std_resid.clear();
+        std_resid.resize(obs.len(), 0.0);
+        None
+    };
+    let mult = |u: f32, scale: Option<f64>| -> f32 {
+        match scale {
+            None => 1.0,
+            Some(sc) => robust_weight(cfg.robust, u as f64 / sc) as f32,
+        }
+    };
     let mut p = vec![0.0; n];
-    for sweep in 0..=sweeps {
-        let ne = obs
+    let mut ne = NormalEquations::new(n);
+    for fit in 0..fits {
+        if fit > 0 {
+            scale = Some(standardise(&p32, std_resid));
+        }
+        ne = obs
             .par_chunks(CHUNK)
-            .zip(robust_mult.par_chunks(CHUNK))
-            .map(|(oc, mc)| {
-                let mut ne = NormalEquations::new(n);
-                let mut row = [0.0; MAX_DOF];
-                for (o, &m) in oc.iter().zip(mc) {
-                    if m <= 0.0 {
-                        continue;
-                    }
-                    for (r, v) in row.iter_mut().zip(&o.row).take(n) {
-                        *r = *v as f64;
-                    }
-                    ne.add(&row, o.b as f64, (o.w * m) as f64);
-                }
-                ne
+            .zip(std_resid.par_chunks(CHUNK))
+            .map(|(oc, uc)| {
+                let mut acc = BlockAccumulator::new(n);
+                acc.add_all(oc.iter().zip(uc).filter_map(|(o, &u)| {
+                    let m = mult(u, scale);
+                    (m > 0.0).then_some((&o.row, o.b, o.w * m))
+                }));
+                acc.finish()
             })
             .reduce(|| NormalEquations::new(n), |a, b| a.merge(&b));
         p = ne.solve()?;
-        if sweep == sweeps {
-            break;
+        for (d, v) in p32.iter_mut().zip(&p) {
+            *d = *v as f32;
         }
-        // standardised residuals u = e sqrt(w / median w), robust scale by MAD
-        scratch.clear();
-        scratch.extend(obs.iter().map(|o| o.w));
-        let mid = scratch.len() / 2;
-        let wmed = (*scratch.select_nth_unstable_by(mid, f32::total_cmp).1 as f64).max(f64::MIN_POSITIVE);
-        scratch.clear();
-        scratch.par_extend(
-            obs.par_iter()
-                .map(|o| (resid(o, &p) * (o.w as f64 / wmed).sqrt()) as f32),
-        );
-        robust_mult.copy_from_slice(scratch);
-        let mad = *scratch
-            .select_nth_unstable_by(mid, |a, b| a.abs().total_cmp(&b.abs()))
-            .1 as f64;
-        // Consistency factor of the MAD for Gaussian residuals.
-        const MAD_TO_SIGMA: f64 = 1.4826;
-        let scale = (MAD_TO_SIGMA * mad.abs()).max(1e-12);
-        robust_mult
-            .par_iter_mut()
-            .for_each(|m| *m = robust_weight(cfg.robust, *m as f64 / scale) as f32);
     }
-    // weighted RMS residual in pixels with the final weights
-    let (mut sw, mut se, mut used) = (0.0f64, 0.0f64, 0usize);
-    for (o, &m) in obs.iter().zip(robust_mult.iter()) {
-        if m <= 0.0 {
-            continue;
-        }
-        let w = (o.w * m) as f64;
-        sw += w;
-        se += w * resid(o, &p).powi(2);
-        used += 1;
-    }
-    Ok((p, frame.s * (se / sw.max(f64::MIN_POSITIVE)).sqrt(), used))
+    // weighted RMS residual in pixels with the final weights, from the sums
+    let rms = (ne.residual_sum_of_squares(&p) / ne.weight.max(f64::MIN_POSITIVE)).sqrt();
+    Ok((p, frame.s * rms, ne.rows))
 }
 
 /// An update larger than this fraction of the previous one halves the step.
@@ -829,6 +1000,7 @@ fn solve_level(
     model: Model,
     first_stage: usize,
     tolerance: f64,
+    max_iterations: usize,
     cfg: &PhaseConfig,
 ) -> Result<LevelOutcome> {
     let dim = reference.dim();
@@ -839,6 +1011,7 @@ fn solve_level(
         mask: false,
     };
     let mut h = h0;
+    let mut warped = Image::zeros(dim);
     let mut obs = Vec::new();
     let mut mult = Vec::new();
     let mut scratch = Vec::new();
@@ -855,7 +1028,9 @@ fn solve_level(
     for (si, freqs) in cfg.stages.iter().enumerate().skip(first_stage.min(n_stages - 1)) {
         let last_stage = si + 1 == n_stages;
         let st = prepare_stage(reference, freqs, cfg)?;
-        let mut buf: Vec<Array2<Complex32>> = (0..st.info.len()).map(|_| Array2::zeros(dim)).collect();
+        // the warped responses on the grid rows only (row i = image row i * stride)
+        let buf_dim = (dim.0.div_ceil(st.grid.stride), dim.1);
+        let mut buf: Vec<Array2<Complex32>> = (0..st.info.len()).map(|_| Array2::zeros(buf_dim)).collect();
         let stage_tol = if last_stage {
             tolerance
         } else {
@@ -864,13 +1039,15 @@ fn solve_level(
         let mut damping = 1.0;
         let mut prev_size = f64::INFINITY;
         let mut recent = [f64::INFINITY; STALL_WINDOW];
-        while it < cfg.max_iterations {
+        while it < max_iterations {
             it += 1;
-            let w = warp(moving, &h, dim, &opts)?;
-            st.bank.filter_into(w.image.view(), &mut buf)?;
+            warp_into(moving, &h, &mut warped, &opts)?;
+            // only the grid rows are read (grid rows are multiples of the stride)
+            st.bank
+                .filter_rows_into(warped.view(), st.grid.stride, &mut buf)?;
             observe(&st, &buf, &h, moving.dim(), &frame, model, cfg, &mut obs);
-            let grid = (dim.0 * dim.1) as f64 / (st.stride * st.stride) as f64;
-            let min_used = (cfg.min_used_fraction * grid).max(model.dof() as f64 * 4.0);
+            let points = (dim.0 * dim.1) as f64 / (st.grid.stride * st.grid.stride) as f64;
+            let min_used = (cfg.min_used_fraction * points).max(model.dof() as f64 * 4.0);
             if (obs.len() as f64) < min_used {
                 return Err(Error::TooLittleTexture {
                     which: "overlap",
@@ -910,7 +1087,7 @@ fn solve_level(
                 break;
             }
         }
-        if it >= cfg.max_iterations && !out.converged {
+        if it >= max_iterations && !out.converged {
             break;
         }
     }
@@ -954,8 +1131,10 @@ fn initialise(
 /// the smaller image side.
 const MAX_INIT_SHIFT: f64 = 0.25;
 
-/// Largest side of the image the periodicity check runs on, pixels.
-const PERIODICITY_MAX_SIDE: usize = 512;
+/// Largest side of the image the periodicity check runs on, pixels. A repeat that
+/// can mislead the registration is one the coarse pyramid levels see, where the
+/// capture happens, so a reduced image suffices.
+const PERIODICITY_MAX_SIDE: usize = 256;
 
 /// Refuses periodic references (see [`PhaseConfig::max_periodicity`]).
 fn check_periodicity(reference: ArrayView2<'_, f32>, max: f64) -> Result<()> {
@@ -1087,13 +1266,23 @@ fn register_phase_once(
         });
     }
     let levels = level_count(dim, pc.max_levels, pc.min_level_side.max(min_side));
-    if pc.max_periodicity < 1.0 {
-        check_periodicity(reference, pc.max_periodicity)?;
-    }
-    let rn = normalise_illumination(reference, pc.illumination_sigma)?;
-    let mn = normalise_illumination(moving, pc.illumination_sigma)?;
-    let pr = Pyramid::build(rn.view(), levels, 1);
-    let pm = Pyramid::build(mn.view(), levels, 1);
+    // the periodicity check and the two images' preparation are independent
+    let prepare = |img: ArrayView2<'_, f32>| -> Result<Pyramid> {
+        let normalised = normalise_illumination(img, pc.illumination_sigma)?;
+        Ok(Pyramid::build(normalised.view(), levels, 1))
+    };
+    let (periodic, (pr, pm)) = rayon::join(
+        || {
+            if pc.max_periodicity < 1.0 {
+                check_periodicity(reference, pc.max_periodicity)
+            } else {
+                Ok(())
+            }
+        },
+        || rayon::join(|| prepare(reference), || prepare(moving)),
+    );
+    periodic?;
+    let (pr, pm) = (pr?, pm?);
     let top = pr.len().min(pm.len()) - 1;
     let init_level = (0..=top)
         .find(|&l| pr.levels[l].dim().0.max(pr.levels[l].dim().1) <= pc.init_max_side)
@@ -1121,6 +1310,11 @@ fn register_phase_once(
             pc.coarse_tolerance
         };
         let ldim = pr.levels[level].dim();
+        let max_iterations = if level == 0 || level == top {
+            pc.max_iterations
+        } else {
+            pc.intermediate_iterations.min(pc.max_iterations)
+        };
         let solved = solve_level(
             pr.levels[level].view(),
             pm.levels[level].view(),
@@ -1128,6 +1322,7 @@ fn register_phase_once(
             model,
             first_stage,
             tol,
+            max_iterations,
             pc,
         );
         let o = match solved {

@@ -63,6 +63,44 @@ impl NormalEquations {
         self
     }
 
+    /// The weighted residual sum of squares `Σ w (b - a · p)²` of the rows added, from
+    /// the sums alone: `bᵀWb - 2 pᵀAᵀWb + pᵀAᵀWA p` (clamped at 0 against rounding).
+    pub fn residual_sum_of_squares(&self, p: &[f64]) -> f64 {
+        let n = self.n.min(p.len());
+        let mut quad = 0.0;
+        let mut lin = 0.0;
+        for i in 0..n {
+            lin += p[i] * self.atb[i];
+            for j in 0..n {
+                let a = if i <= j { self.ata[i][j] } else { self.ata[j][i] };
+                quad += p[i] * a * p[j];
+            }
+        }
+        (self.btb - 2.0 * lin + quad).max(0.0)
+    }
+
+    /// Adds a block of sums accumulated elsewhere ([`BlockAccumulator`]); only the
+    /// leading `n x n` part of `ata` is read.
+    fn add_sums(
+        &mut self,
+        ata: &[[f32; MAX_DOF]; MAX_DOF],
+        atb: &[f32; MAX_DOF],
+        weight: f64,
+        btb: f64,
+        rows: usize,
+    ) {
+        let n = self.n;
+        for (i, (row, src)) in self.ata.iter_mut().zip(ata).enumerate().take(n) {
+            self.atb[i] += atb[i] as f64;
+            for (d, &v) in row.iter_mut().zip(src).take(n).skip(i) {
+                *d += v as f64;
+            }
+        }
+        self.weight += weight;
+        self.btb += btb;
+        self.rows += rows;
+    }
+
     /// Solves for `p` (Cholesky; falls back to column-pivoted QR when the matrix is
     /// only semi-definite). Errors if the system is singular.
     pub fn solve(&self) -> Result<Vec<f64>> {
@@ -92,6 +130,130 @@ impl NormalEquations {
         } else {
             Err(Error::Singular("normal equations have no finite solution"))
         }
+    }
+}
+
+/// Rows summed in single precision before a block is added to the double-precision
+/// [`NormalEquations`]: small enough that the f32 sums stay within about `1e-5`
+/// relative of the exact ones, large enough that the flush costs nothing.
+const BLOCK_ROWS: usize = 64;
+
+/// Accumulates many rows `a · p = b` (f32, zero beyond the unknowns) into
+/// [`NormalEquations`], in blocks of [`BLOCK_ROWS`] summed in single precision: the
+/// fixed `MAX_DOF x MAX_DOF` outer product then lives in vector registers, several
+/// times faster than a per-row double-precision update, and the block sums enter the
+/// f64 equations, so rounding does not grow with the number of rows.
+#[derive(Debug, Clone)]
+pub struct BlockAccumulator {
+    ata: [[f32; MAX_DOF]; MAX_DOF],
+    atb: [f32; MAX_DOF],
+    weight: f64,
+    btb: f64,
+    in_block: usize,
+    ne: NormalEquations,
+}
+
+impl BlockAccumulator {
+    /// An empty accumulator for `n ≤ MAX_DOF` unknowns.
+    pub fn new(n: usize) -> Self {
+        Self {
+            ata: [[0.0; MAX_DOF]; MAX_DOF],
+            atb: [0.0; MAX_DOF],
+            weight: 0.0,
+            btb: 0.0,
+            in_block: 0,
+            ne: NormalEquations::new(n),
+        }
+    }
+
+    /// Adds every row `(a, b, w)` of `rows` (see [`BlockAccumulator::add`]), on the
+    /// widest vector unit the CPU has: with AVX2 a row of the outer product is one
+    /// register.
+    pub fn add_all<'a, I: Iterator<Item = (&'a [f32; MAX_DOF], f32, f32)>>(&mut self, rows: I) {
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: AVX2 support was detected at run time just above.
+            return unsafe { self.add_all_avx2(rows) };
+        }
+        self.add_all_body(rows)
+    }
+
+    /// [`BlockAccumulator::add_all`] compiled for AVX2.
+    ///
+    /// # Safety
+    /// The CPU must support AVX2.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    unsafe fn add_all_avx2<'a, I: Iterator<Item = (&'a [f32; MAX_DOF], f32, f32)>>(&mut self, rows: I) {
+        self.add_all_body(rows)
+    }
+
+    #[inline(always)]
+    fn add_all_body<'a, I: Iterator<Item = (&'a [f32; MAX_DOF], f32, f32)>>(&mut self, rows: I) {
+        // the block sums in locals, so that they stay in registers across rows
+        let (mut ata, mut atb) = (self.ata, self.atb);
+        let (mut weight, mut btb) = (0.0f32, 0.0f32);
+        for (a, b, w) in rows {
+            for ((row, atb), &ai) in ata.iter_mut().zip(atb.iter_mut()).zip(a) {
+                let wai = w * ai;
+                *atb += wai * b;
+                for (d, &aj) in row.iter_mut().zip(a) {
+                    *d += wai * aj;
+                }
+            }
+            weight += w;
+            btb += w * b * b;
+            self.in_block += 1;
+            if self.in_block == BLOCK_ROWS {
+                (self.ata, self.atb) = (ata, atb);
+                self.weight += weight as f64;
+                self.btb += btb as f64;
+                self.flush();
+                (ata, atb) = (self.ata, self.atb);
+                (weight, btb) = (0.0, 0.0);
+            }
+        }
+        (self.ata, self.atb) = (ata, atb);
+        self.weight += weight as f64;
+        self.btb += btb as f64;
+    }
+
+    /// Adds the row `a · p = b` with weight `w`; entries of `a` beyond the unknowns
+    /// must be zero.
+    #[inline(always)]
+    pub fn add(&mut self, a: &[f32; MAX_DOF], b: f32, w: f32) {
+        for ((row, atb), &ai) in self.ata.iter_mut().zip(self.atb.iter_mut()).zip(a) {
+            let wai = w * ai;
+            *atb += wai * b;
+            for (d, &aj) in row.iter_mut().zip(a) {
+                *d += wai * aj;
+            }
+        }
+        self.weight += w as f64;
+        self.btb += (w * b * b) as f64;
+        self.in_block += 1;
+        if self.in_block == BLOCK_ROWS {
+            self.flush();
+        }
+    }
+
+    fn flush(&mut self) {
+        if self.in_block == 0 {
+            return;
+        }
+        self.ne
+            .add_sums(&self.ata, &self.atb, self.weight, self.btb, self.in_block);
+        self.ata = [[0.0; MAX_DOF]; MAX_DOF];
+        self.atb = [0.0; MAX_DOF];
+        self.weight = 0.0;
+        self.btb = 0.0;
+        self.in_block = 0;
+    }
+
+    /// The accumulated normal equations.
+    pub fn finish(mut self) -> NormalEquations {
+        self.flush();
+        self.ne
     }
 }
 
@@ -136,6 +298,47 @@ mod tests {
         }
         let p = ne.solve().unwrap();
         assert!((p[0] - 2.0).abs() < 1e-9 && (p[1] - 3.0).abs() < 1e-9 && (p[2] + 1.0).abs() < 1e-9);
+    }
+
+    #[test]
+    fn block_accumulation_matches_double_precision() {
+        // 1000 rows of an affine-like design: the f32 blocks agree with f64 to 1e-5
+        let (mut exact, mut block) = (NormalEquations::new(6), BlockAccumulator::new(6));
+        for k in 0..1000 {
+            let (x, y) = ((k % 37) as f64 / 18.0 - 1.0, (k / 37) as f64 / 14.0 - 1.0);
+            let mut a = [0.0; MAX_DOF];
+            a[..6].copy_from_slice(&[1.0, x, y, x * y, x * x, y * y]);
+            let b = 0.3 - 0.2 * x + 0.7 * y + 0.01 * ((k * 7919) % 13) as f64;
+            let w = 1.0 + (k % 5) as f64;
+            exact.add(&a, b, w);
+            let a32 = a.map(|v| v as f32);
+            // both entry points: single rows and the vectorised batch
+            if k % 2 == 0 {
+                block.add(&a32, b as f32, w as f32);
+            } else {
+                block.add_all(std::iter::once((&a32, b as f32, w as f32)));
+            }
+        }
+        let block = block.finish();
+        let (pe, pb) = (exact.solve().unwrap(), block.solve().unwrap());
+        // the residual from the sums equals the explicit one
+        let mut rss = 0.0;
+        for k in 0..1000 {
+            let (x, y) = ((k % 37) as f64 / 18.0 - 1.0, (k / 37) as f64 / 14.0 - 1.0);
+            let a = [1.0, x, y, x * y, x * x, y * y];
+            let b = 0.3 - 0.2 * x + 0.7 * y + 0.01 * ((k * 7919) % 13) as f64;
+            let e = b - a.iter().zip(&pe).map(|(u, v)| u * v).sum::<f64>();
+            rss += (1.0 + (k % 5) as f64) * e * e;
+        }
+        let from_sums = exact.residual_sum_of_squares(&pe);
+        assert!(
+            (from_sums - rss).abs() < 1e-9 * (1.0 + rss),
+            "{from_sums} vs {rss}"
+        );
+        assert!((block.residual_sum_of_squares(&pb) - rss).abs() < 1e-3 * rss);
+        for (e, b) in pe.iter().zip(&pb) {
+            assert!((e - b).abs() < 1e-5 * (1.0 + e.abs()), "{e} vs {b}");
+        }
     }
 
     #[test]

@@ -51,6 +51,7 @@ pub fn periodicity(img: ArrayView2<'_, f32>, cfg: &PeriodicityConfig) -> Result<
     fft.inverse(&mut f);
     let zero = f[[0, 0]].re.max(f64::MIN_POSITIVE);
     let max_lag = cfg.max_lag * h.min(w) as f64;
+    let (min2, max2) = (cfg.min_lag * cfg.min_lag, max_lag * max_lag);
     let at = |y: isize, x: isize| {
         f[[
             y.rem_euclid(h as isize) as usize,
@@ -63,8 +64,8 @@ pub fn periodicity(img: ArrayView2<'_, f32>, cfg: &PeriodicityConfig) -> Result<
         let dy = signed_bin(y, h);
         for x in 0..w {
             let dx = signed_bin(x, w);
-            let r = dx.hypot(dy);
-            if r < cfg.min_lag || r > max_lag {
+            let r2 = dx * dx + dy * dy;
+            if r2 < min2 || r2 > max2 {
                 continue;
             }
             let v = f[[y, x]].re;

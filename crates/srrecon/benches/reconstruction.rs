@@ -1,12 +1,14 @@
 //! Speed of multi-frame reconstruction (issue targets: 8 frames of 128x96 at x2.2 in
-//! <= 0.3 s; 8 frames of 512x512 at x2 in <= 5 s, registration included).
+//! <= 0.3 s; 8 frames of 512x512 at x2 in <= 5 s, registration included), for the
+//! thesis's default (unregularised robust L1) and for the recommended regularised
+//! reconstruction (`Solver::recommended()`, the CLI's default).
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use imaging::forward::ForwardModel;
 use imaging::resample::Psf;
 use imaging::scenes::{Scene, render};
 use srrecon::operator::OperatorConfig;
-use srrecon::{Pipeline, PipelineConfig, ReconstructionConfig, reconstruct};
+use srrecon::{Pipeline, PipelineConfig, ReconstructionConfig, Solver, reconstruct};
 
 fn burst(lr: (usize, usize), scale: f64) -> (Vec<imaging::Image>, Vec<imaging::Transform>) {
     let hr_dim = (
@@ -26,51 +28,50 @@ fn burst(lr: (usize, usize), scale: f64) -> (Vec<imaging::Image>, Vec<imaging::T
     (sim.frames, sim.truth.iter().map(|t| t.transform).collect())
 }
 
-fn bench(c: &mut Criterion) {
-    let mut g = c.benchmark_group("reconstruct_true_transforms");
-    g.sample_size(10);
-    for (name, lr, scale) in [
-        ("8x128x96_x2.2", (96, 128), 2.2),
-        ("8x512x512_x2", (512, 512), 2.0),
-    ] {
-        let (frames, transforms) = burst(lr, scale);
-        let cfg = ReconstructionConfig {
-            operator: OperatorConfig {
-                scale,
-                psf: Psf::Gaussian { sigma: 1.0 },
-                ..Default::default()
-            },
-            ..Default::default()
-        };
-        g.bench_function(name, |b| {
-            b.iter(|| reconstruct(&frames, &transforms, 0, &cfg).unwrap())
-        });
-    }
-    g.finish();
+const CASES: [(&str, (usize, usize), f64); 2] = [
+    ("8x128x96_x2.2", (96, 128), 2.2),
+    ("8x512x512_x2", (512, 512), 2.0),
+];
 
-    // the full pipeline: local-phase affine registration of frames 1..7, then SR
-    let mut g = c.benchmark_group("pipeline_phase_registration");
-    g.sample_size(10);
-    for (name, lr, scale) in [
-        ("8x128x96_x2.2", (96, 128), 2.2),
-        ("8x512x512_x2", (512, 512), 2.0),
-    ] {
-        let (frames, _) = burst(lr, scale);
-        let cfg = PipelineConfig {
-            reconstruction: ReconstructionConfig {
-                operator: OperatorConfig {
-                    scale,
-                    psf: Psf::Gaussian { sigma: 1.0 },
-                    ..Default::default()
-                },
-                ..Default::default()
-            },
+fn config(scale: f64, solver: Solver) -> ReconstructionConfig {
+    ReconstructionConfig {
+        operator: OperatorConfig {
+            scale,
+            psf: Psf::Gaussian { sigma: 1.0 },
             ..Default::default()
-        };
-        let p = Pipeline::new(cfg);
-        g.bench_function(name, |b| b.iter(|| p.run(&frames).unwrap()));
+        },
+        solver,
+        ..Default::default()
     }
-    g.finish();
+}
+
+fn bench(c: &mut Criterion) {
+    for (suffix, solver) in [("", Solver::default()), ("_recommended", Solver::recommended())] {
+        let mut g = c.benchmark_group(format!("reconstruct_true_transforms{suffix}"));
+        g.sample_size(10);
+        for (name, lr, scale) in CASES {
+            let (frames, transforms) = burst(lr, scale);
+            let cfg = config(scale, solver);
+            g.bench_function(name, |b| {
+                b.iter(|| reconstruct(&frames, &transforms, 0, &cfg).unwrap())
+            });
+        }
+        g.finish();
+
+        // the full pipeline: local-phase affine registration of frames 1..7, then SR
+        let mut g = c.benchmark_group(format!("pipeline_phase_registration{suffix}"));
+        g.sample_size(10);
+        for (name, lr, scale) in CASES {
+            let (frames, _) = burst(lr, scale);
+            let cfg = PipelineConfig {
+                reconstruction: config(scale, solver),
+                ..Default::default()
+            };
+            let p = Pipeline::new(cfg);
+            g.bench_function(name, |b| b.iter(|| p.run(&frames).unwrap()));
+        }
+        g.finish();
+    }
 }
 
 criterion_group!(benches, bench);

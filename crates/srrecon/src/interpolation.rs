@@ -19,9 +19,17 @@ pub(crate) struct Taps {
     consecutive: bool,
 }
 
+/// `floor(p)` as an integer without a libm call (the baseline x86-64 target has no
+/// rounding instruction); exact for every `|p| < 2^52`, saturating beyond.
+#[inline]
+fn floor_index(p: f64) -> isize {
+    let i = p as isize;
+    if (i as f64) > p { i - 1 } else { i }
+}
+
 impl Taps {
     /// The taps for position `p` on an axis of `len >= 1` samples.
-    #[inline]
+    #[inline(always)]
     pub(crate) fn new(p: f64, len: usize, interp: Interpolation) -> Taps {
         let last = len as isize - 1;
         let clamp = |i: isize| i.clamp(0, last) as usize;
@@ -33,9 +41,8 @@ impl Taps {
                 consecutive: true,
             },
             Interpolation::Bilinear => {
-                let f = p.floor();
-                let t = (p - f) as f32;
-                let i = f as isize;
+                let i = floor_index(p);
+                let t = (p - i as f64) as f32;
                 Taps {
                     idx: [clamp(i), clamp(i + 1), 0, 0],
                     w: [1.0 - t, t, 0.0, 0.0],
@@ -44,11 +51,10 @@ impl Taps {
                 }
             }
             Interpolation::Bicubic => {
-                let f = p.floor();
-                let i = f as isize;
+                let i = floor_index(p);
                 Taps {
                     idx: [clamp(i - 1), clamp(i), clamp(i + 1), clamp(i + 2)],
-                    w: keys_weights((p - f) as f32),
+                    w: keys_weights((p - i as f64) as f32),
                     n: 4,
                     consecutive: i >= 1 && i + 2 <= last,
                 }

@@ -63,6 +63,8 @@ pub struct SolveReport {
     pub converged: bool,
     /// The objective before the first and after every iteration.
     pub objective: Vec<f64>,
+    /// The parameters the MAP solver ([`crate::map`]) chose; `None` for other solvers.
+    pub map: Option<crate::map::MapReport>,
 }
 
 fn check_common(iterations: usize, tolerance: f64, reg: &[(&'static str, f64)]) -> Result<()> {

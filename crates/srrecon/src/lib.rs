@@ -26,7 +26,20 @@
 //!   descent with exact line search (nonlinear CG as an option). Unregularised robust
 //!   L1 is the default
 //!   ([`Solver::default`]), as the thesis uses for Table 3.3.
-//! - [`reconstruct()`]: the whole reconstruction from known transforms, with per-frame
+//! - [`map`] (**recommended**, [`Solver::recommended`], the CLI's default): regularised
+//!   MAP — Huber data term, BTV plus a Gaussian smoothness prior — with the weights
+//!   chosen automatically by empirical Bayes from the frames' noise level
+//!   ([`noise::estimate_noise`]: robust MAD of a second-difference high-pass) and the
+//!   initial estimate's difference statistics, solved to convergence by nonlinear CG
+//!   with a closed-form majorise-minimise step and a circulant (FFT) preconditioner,
+//!   typically in 10–20 iterations. On the ch 3.7.3 data sets (noise σ 1–6) it lowers
+//!   `eps_re` to 0.55–0.71x bicubic on set 1, 0.64–0.74x on set 2 (0.57–0.70x given the
+//!   blur fields) and 0.59–0.84x on set 3, against 0.66–0.76x, 0.74–0.78x and
+//!   0.80–0.86x for the unregularised default (`docs/results/superres.md`).
+//! - Optional per-frame spatially varying blur ([`psf::VaryingBlur`],
+//!   [`operator::Operator::set_blur_field`], [`FrameInputs::blur_sigma`]) when the
+//!   blur field is known.
+//! - [`reconstruct()`] / [`reconstruct_with`]: the whole reconstruction from known transforms, with per-frame
 //!   illumination compensation and down-weighting / dropping of frames the model does
 //!   not explain, reported per frame; [`Pipeline`] adds registration by a `register`
 //!   method (or supplied transforms).
@@ -72,11 +85,14 @@
 #![warn(missing_docs)]
 
 pub mod baseline;
+mod descent;
 pub mod error;
 pub mod frames;
 pub mod illumination;
 mod interpolation;
 pub mod least_squares;
+pub mod map;
+pub mod noise;
 pub mod operator;
 pub mod pipeline;
 pub mod psf;
@@ -84,11 +100,12 @@ pub mod reconstruct;
 pub mod regularize;
 pub mod robust;
 pub mod single;
+mod spectral;
 pub mod system;
 
 pub use error::{Error, Result};
 pub use pipeline::{FrameDiagnostics, Pipeline, PipelineConfig, PipelineOutput, Registrar};
 pub use reconstruct::{
-    FrameReport, FrameWeighting, Reconstruction, ReconstructionConfig, Solver, reconstruct,
-    reconstruct_weighted,
+    FrameInputs, FrameReport, FrameWeighting, Reconstruction, ReconstructionConfig, Solver, reconstruct,
+    reconstruct_weighted, reconstruct_with,
 };

@@ -41,7 +41,7 @@ use rayon::prelude::*;
 use crate::error::{Error, Result};
 use crate::frames::{check_image, hr_dim};
 use crate::interpolation::{Taps, gather, scatter};
-use crate::psf::{Kernel, Psf, blur, blur_adjoint};
+use crate::psf::{Kernel, Psf, VaryingBlur, blur, blur_adjoint};
 
 /// The support margin never exceeds this fraction of the HR grid side, so tiny grids
 /// keep some support.
@@ -69,6 +69,11 @@ pub struct OperatorConfig {
     pub psf: Psf,
     /// Interpolation kernel of the warp/decimation step. Default: bicubic (Keys).
     pub interpolation: Interpolation,
+    /// Spatially varying blur ([`Operator::set_blur_field`]): consecutive levels of the
+    /// blur stack differ by at most this factor in sigma (> 1). Default 1.1 (the
+    /// mixture of two neighbouring Gaussians then matches a Gaussian of the pixel's
+    /// sigma to about 0.3 % of the signal at any frequency).
+    pub blur_level_ratio: f64,
 }
 
 impl Default for OperatorConfig {
@@ -77,6 +82,7 @@ impl Default for OperatorConfig {
             scale: 2.0,
             psf: Psf::Gaussian { sigma: 1.0 },
             interpolation: Interpolation::Bicubic,
+            blur_level_ratio: 1.1,
         }
     }
 }
@@ -88,6 +94,8 @@ struct FrameGeometry {
     lr_to_hr: Transform,
     dim: (usize, usize),
     gain: Option<Image>,
+    /// Optional spatially varying blur applied before the PSF (reference HR grid).
+    blur: Option<VaryingBlur>,
 }
 
 /// The stacked operator `[H_1; ...; H_n]` for a burst of frames.
@@ -97,6 +105,7 @@ pub struct Operator {
     scale: f64,
     kernel: Kernel,
     interpolation: Interpolation,
+    blur_level_ratio: f64,
     frames: Vec<FrameGeometry>,
 }
 
@@ -167,6 +176,14 @@ impl Operator {
                 lr_to_hr: a.compose(&inv),
                 dim,
                 gain,
+                blur: None,
+            });
+        }
+        if !(config.blur_level_ratio.is_finite() && config.blur_level_ratio > 1.0) {
+            return Err(Error::InvalidParameter {
+                name: "blur_level_ratio",
+                value: config.blur_level_ratio,
+                reason: "must be finite and > 1",
             });
         }
         Ok(Operator {
@@ -174,6 +191,7 @@ impl Operator {
             scale: config.scale,
             kernel,
             interpolation: config.interpolation,
+            blur_level_ratio: config.blur_level_ratio,
             frames,
         })
     }
@@ -186,6 +204,29 @@ impl Operator {
     /// The magnification.
     pub fn scale(&self) -> f64 {
         self.scale
+    }
+
+    /// The PSF kernel `B` on the HR grid.
+    pub fn kernel(&self) -> &Kernel {
+        &self.kernel
+    }
+
+    /// A uniform kernel with the mean blur of all frames: the PSF convolved with a
+    /// Gaussian of the frames' mean varying-blur variance (the PSF itself when no
+    /// frame has a blur field). For shift-invariant approximations.
+    pub(crate) fn mean_kernel(&self) -> Kernel {
+        let fields: Vec<&VaryingBlur> = self.frames.iter().filter_map(|f| f.blur.as_ref()).collect();
+        if fields.is_empty() {
+            return self.kernel.clone();
+        }
+        let mean_var = fields.iter().map(|v| v.mean_variance()).sum::<f64>() / self.frames.len() as f64;
+        let sigma = (self.kernel.variance() + mean_var).sqrt();
+        Kernel::new(&Psf::Gaussian { sigma }).unwrap_or_else(|_| self.kernel.clone())
+    }
+
+    /// The interpolation kernel of the warp/decimation step.
+    pub fn interpolation(&self) -> Interpolation {
+        self.interpolation
     }
 
     /// Number of frames.
@@ -224,6 +265,36 @@ impl Operator {
         Ok(())
     }
 
+    /// Gives frame `k` a spatially varying Gaussian blur applied before the PSF:
+    /// `H_k = L_k D_k F_k B V_k` with `V_k` the blur of per-pixel standard deviation
+    /// `sigma` (HR pixels, on the reference's HR grid, >= 0; [`VaryingBlur`]). `None`
+    /// removes it. The forward model of a burst usually knows the blur on frame `k`'s
+    /// own grid; warp it to the reference grid first (`sigma_ref(p) = sigma_k(G_k p)`).
+    /// Costs one blur per stack level and frame in every forward and adjoint pass.
+    pub fn set_blur_field(&mut self, k: usize, sigma: Option<ArrayView2<'_, f32>>) -> Result<()> {
+        let hr = self.hr_dim;
+        let ratio = self.blur_level_ratio;
+        let f = self.frames.get_mut(k).ok_or(Error::InvalidParameter {
+            name: "frame index",
+            value: k as f64,
+            reason: "out of range",
+        })?;
+        f.blur = match sigma {
+            Some(s) => {
+                if s.dim() != hr {
+                    return Err(Error::SizeMismatch {
+                        what: "blur sigma field vs HR grid",
+                        expected: hr,
+                        got: s.dim(),
+                    });
+                }
+                Some(VaryingBlur::new(s, ratio)?)
+            }
+            None => None,
+        };
+        Ok(())
+    }
+
     /// Where LR pixel values of frame `k` are fully explained by the HR grid: 1 where
     /// the pixel's whole footprint on the HR grid (sample position ± PSF radius ±
     /// interpolation reach) lies inside the grid, 0 elsewhere. Pixels near the edge of
@@ -231,7 +302,7 @@ impl Operator {
     /// the model cannot represent; the solvers give them no weight.
     pub fn support(&self, k: usize) -> Option<Array2<f32>> {
         let f = self.frames.get(k)?;
-        let reach = self.kernel.radius() as f64
+        let reach = (self.kernel.radius() + f.blur.as_ref().map_or(0, VaryingBlur::radius)) as f64
             + match self.interpolation {
                 Interpolation::Nearest => 0.5,
                 Interpolation::Bilinear => 1.0,
@@ -330,7 +401,13 @@ impl Operator {
         let zs = row_major(&z);
         self.frames
             .par_iter()
-            .map(|f| self.sample_frame(f, &zs))
+            .map(|f| match &f.blur {
+                None => self.sample_frame(f, &zs),
+                Some(v) => {
+                    let zk = blur(v.apply(x).view(), &self.kernel);
+                    self.sample_frame(f, &row_major(&zk))
+                }
+            })
             .collect()
     }
 
@@ -342,7 +419,10 @@ impl Operator {
             value: k as f64,
             reason: "out of range",
         })?;
-        let z = blur(x, &self.kernel);
+        let z = match &f.blur {
+            None => blur(x, &self.kernel),
+            Some(v) => blur(v.apply(x).view(), &self.kernel),
+        };
         Ok(self.sample_frame(f, &row_major(&z)))
     }
 
@@ -368,22 +448,44 @@ impl Operator {
     }
 
     pub(crate) fn adjoint_unchecked(&self, residuals: &[Image]) -> Image {
-        // work items: (frame, row); contiguous runs of them scatter into one
-        // accumulator each, so at most ~one HR buffer per thread is alive.
-        let items: Vec<(usize, usize)> = self
-            .frames
+        let plain: Vec<usize> = (0..self.frames.len())
+            .filter(|&k| self.frames[k].blur.is_none())
+            .collect();
+        let mut out = blur_adjoint(
+            as_image(self.hr_dim, self.scatter_frames(residuals, &plain)).view(),
+            &self.kernel,
+        );
+        for (k, f) in self.frames.iter().enumerate() {
+            if let Some(v) = &f.blur {
+                let acc = as_image(self.hr_dim, self.scatter_frames(residuals, &[k]));
+                let back = v.adjoint(blur_adjoint(acc.view(), &self.kernel).view());
+                ndarray::Zip::from(&mut out)
+                    .and(&back)
+                    .par_for_each(|o, b| *o += b);
+            }
+        }
+        out
+    }
+
+    /// `Σ_{k in frames} (D_k F_k)^T (g_k ⊙ r_k)` as a row-major HR buffer. Work items
+    /// are (frame, row); contiguous runs of them scatter into one accumulator each, so
+    /// at most ~one HR buffer per thread is alive.
+    fn scatter_frames(&self, residuals: &[Image], frames: &[usize]) -> Vec<f32> {
+        let items: Vec<(usize, usize)> = frames
             .iter()
-            .enumerate()
+            .filter_map(|&k| self.frames.get(k).map(|f| (k, f)))
             .flat_map(|(k, f)| (0..f.dim.0).map(move |y| (k, y)))
             .collect();
         let per_thread = items.len().div_ceil(rayon::current_num_threads().max(1)).max(1);
         let n = self.hr_dim.0 * self.hr_dim.1;
-        let acc = items
+        items
             .par_chunks(per_thread)
             .map(|chunk| {
                 let mut acc = vec![0.0f32; n];
                 for &(k, y) in chunk {
-                    self.scatter_rows(&self.frames[k], &residuals[k].view(), y..y + 1, &mut acc);
+                    if let Some(r) = residuals.get(k) {
+                        self.scatter_rows(&self.frames[k], &r.view(), y..y + 1, &mut acc);
+                    }
                 }
                 acc
             })
@@ -391,8 +493,7 @@ impl Operator {
                 a.iter_mut().zip(&b).for_each(|(a, b)| *a += b);
                 a
             })
-            .unwrap_or_else(|| vec![0.0f32; n]);
-        blur_adjoint(as_image(self.hr_dim, acc).view(), &self.kernel)
+            .unwrap_or_else(|| vec![0.0f32; n])
     }
 
     /// `H_k^T r` for frame `k` alone.
@@ -411,6 +512,10 @@ impl Operator {
         }
         let mut acc = vec![0.0f32; self.hr_dim.0 * self.hr_dim.1];
         self.scatter_rows(f, &r, 0..f.dim.0, &mut acc);
-        Ok(blur_adjoint(as_image(self.hr_dim, acc).view(), &self.kernel))
+        let back = blur_adjoint(as_image(self.hr_dim, acc).view(), &self.kernel);
+        Ok(match &f.blur {
+            None => back,
+            Some(v) => v.adjoint(back.view()),
+        })
     }
 }

@@ -56,6 +56,15 @@ impl Kernel {
         self.radius
     }
 
+    /// The kernel's variance `Σ_i w_i (i - radius)²`, pixels².
+    pub fn variance(&self) -> f64 {
+        self.taps
+            .iter()
+            .enumerate()
+            .map(|(i, &w)| w as f64 * (i as f64 - self.radius as f64).powi(2))
+            .sum()
+    }
+
     /// `true` when the kernel is the identity (a single tap of weight 1).
     pub fn is_identity(&self) -> bool {
         self.radius == 0
@@ -142,6 +151,191 @@ pub fn blur_adjoint(y: ArrayView2<'_, f32>, k: &Kernel) -> Image {
     rows(v.view(), k, line_adjoint)
 }
 
+/// A spatially varying Gaussian blur `V` on the HR grid and its exact adjoint: pixel
+/// `p` of `V x` is the image blurred by a Gaussian of standard deviation `sigma(p)`
+/// (HR pixels), evaluated at `p`.
+///
+/// A stack of uniform blurs `G(s_i)` at levels `s_0 = min sigma < ... < s_L = max sigma`
+/// with consecutive sigmas in ratio at most `level_ratio` is mixed per pixel:
+/// `(V x)(p) = (1 - t) (G(s_i) x)(p) + t (G(s_{i+1}) x)(p)` with
+/// `t = (sigma² - s_i²) / (s_{i+1}² - s_i²)`, so each pixel's kernel has exactly the
+/// variance `sigma(p)²` (the construction of [`imaging::blur::varying_gaussian_blur`]).
+/// The adjoint is `V^T r = Σ_i G(s_i)^T (c_i ⊙ r)` with the mixing weights `c_i`.
+/// Cost: one separable blur per level and application; memory one index and one
+/// weight per HR pixel.
+#[derive(Debug, Clone)]
+pub struct VaryingBlur {
+    levels: Vec<Kernel>,
+    /// Per pixel (row-major): the lower level `i` of its bin.
+    bin: Vec<u32>,
+    /// Per pixel: the weight `t` of level `i + 1`.
+    upper: Vec<f32>,
+    dim: (usize, usize),
+}
+
+impl VaryingBlur {
+    /// The blur with per-pixel standard deviations `sigma` (HR pixels, finite, >= 0);
+    /// consecutive stack levels differ by at most the factor `level_ratio` (> 1) in
+    /// sigma. Errors on an empty or non-finite field, negative sigmas or a bad ratio.
+    pub fn new(sigma: ArrayView2<'_, f32>, level_ratio: f64) -> Result<VaryingBlur> {
+        crate::frames::check_image(sigma, "blur sigma field", 0)?;
+        if !(level_ratio.is_finite() && level_ratio > 1.0) {
+            return Err(Error::InvalidParameter {
+                name: "blur level ratio",
+                value: level_ratio,
+                reason: "must be finite and > 1",
+            });
+        }
+        let (mut lo, mut hi) = (f64::INFINITY, 0.0f64);
+        for &v in sigma.iter() {
+            if v < 0.0 {
+                return Err(Error::InvalidParameter {
+                    name: "blur sigma",
+                    value: v as f64,
+                    reason: "must be >= 0",
+                });
+            }
+            lo = lo.min(v as f64);
+            hi = hi.max(v as f64);
+        }
+        // levels: lo, then geometric steps (from a small positive start when lo = 0)
+        let mut sig = vec![lo];
+        let mut s = lo.max(MIN_LEVEL_SIGMA);
+        if lo < MIN_LEVEL_SIGMA && hi > lo {
+            sig.push(s.min(hi));
+        }
+        while s < hi {
+            s = (s * level_ratio).min(hi);
+            sig.push(s);
+        }
+        sig.dedup();
+        if sig.len() == 1 {
+            sig.push(sig[0]);
+        }
+        let levels = sig
+            .iter()
+            .map(|&s| {
+                if s > 0.0 {
+                    Kernel::new(&Psf::Gaussian { sigma: s })
+                } else {
+                    Kernel::new(&Psf::None)
+                }
+            })
+            .collect::<Result<Vec<_>>>()?;
+        let last_bin = sig.len() - 2;
+        let (bin, upper): (Vec<u32>, Vec<f32>) = sigma
+            .iter()
+            .map(|&v| {
+                let v = v as f64;
+                let i = sig.partition_point(|&l| l <= v).saturating_sub(1).min(last_bin);
+                let (a, c) = (sig[i], sig[i + 1]);
+                let t = if c > a {
+                    ((v * v - a * a) / (c * c - a * a)).clamp(0.0, 1.0)
+                } else {
+                    0.0
+                };
+                (i as u32, t as f32)
+            })
+            .unzip();
+        Ok(VaryingBlur {
+            levels,
+            bin,
+            upper,
+            dim: sigma.dim(),
+        })
+    }
+
+    /// Size (rows, cols) of the field.
+    pub fn dim(&self) -> (usize, usize) {
+        self.dim
+    }
+
+    /// The mean over pixels of the blur variance `sigma(p)²` (pixels²).
+    pub fn mean_variance(&self) -> f64 {
+        if self.bin.is_empty() {
+            return 0.0;
+        }
+        let var = |i: usize| self.levels.get(i).map_or(0.0, Kernel::variance);
+        self.bin
+            .iter()
+            .zip(&self.upper)
+            .map(|(&b, &t)| {
+                let b = b as usize;
+                (1.0 - t as f64) * var(b) + t as f64 * var(b + 1)
+            })
+            .sum::<f64>()
+            / self.bin.len() as f64
+    }
+
+    /// Half-width (pixels) of the widest level's kernel.
+    pub fn radius(&self) -> usize {
+        self.levels.iter().map(Kernel::radius).max().unwrap_or(0)
+    }
+
+    /// Number of stack levels.
+    pub fn levels(&self) -> usize {
+        self.levels.len()
+    }
+
+    /// The mixing weight of level `i` at every pixel.
+    fn weights(&self, i: usize) -> Image {
+        let w: Vec<f32> = self
+            .bin
+            .iter()
+            .zip(&self.upper)
+            .map(|(&b, &t)| {
+                let b = b as usize;
+                if b == i {
+                    1.0 - t
+                } else if b + 1 == i {
+                    t
+                } else {
+                    0.0
+                }
+            })
+            .collect();
+        Array2::from_shape_vec(self.dim, w).unwrap_or_else(|_| Image::zeros(self.dim))
+    }
+
+    /// `V x` (`x` of the field's size; otherwise `x` is returned unchanged).
+    pub fn apply(&self, x: ArrayView2<'_, f32>) -> Image {
+        if x.dim() != self.dim {
+            return x.to_owned();
+        }
+        let mut out = Image::zeros(self.dim);
+        for (i, k) in self.levels.iter().enumerate() {
+            let level = blur(x, k);
+            let c = self.weights(i);
+            ndarray::Zip::from(&mut out)
+                .and(&level)
+                .and(&c)
+                .par_for_each(|o, l, c| *o += c * l);
+        }
+        out
+    }
+
+    /// `V^T r`, the exact adjoint of [`VaryingBlur::apply`].
+    pub fn adjoint(&self, r: ArrayView2<'_, f32>) -> Image {
+        if r.dim() != self.dim {
+            return r.to_owned();
+        }
+        let mut out = Image::zeros(self.dim);
+        for (i, k) in self.levels.iter().enumerate() {
+            let c = self.weights(i);
+            let cr = &c * &r;
+            let back = blur_adjoint(cr.view(), k);
+            ndarray::Zip::from(&mut out)
+                .and(&back)
+                .par_for_each(|o, b| *o += b);
+        }
+        out
+    }
+}
+
+/// The smallest positive stack level (HR pixels) when the field reaches 0: below it
+/// a Gaussian is the identity to within rounding.
+const MIN_LEVEL_SIGMA: f64 = 0.25;
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -195,6 +389,32 @@ mod tests {
             .map(|(a, b)| (*a as f64) * (*b as f64))
             .sum();
         assert!((lhs - rhs).abs() <= 1e-5 * lhs.abs(), "{lhs} vs {rhs}");
+    }
+
+    #[test]
+    fn varying_blur_adjoint_is_exact_and_matches_uniform_blur() {
+        let field = Array2::from_shape_fn((21, 26), |(y, x)| 1.0 + 0.04 * (x + y) as f32);
+        let v = VaryingBlur::new(field.view(), 1.1).unwrap();
+        assert!(v.levels() > 2);
+        let x = pseudo_random((21, 26), 3);
+        let y = pseudo_random((21, 26), 4);
+        let (vx, vty) = (v.apply(x.view()), v.adjoint(y.view()));
+        let dot = |a: &Image, b: &Image| {
+            a.iter()
+                .zip(b.iter())
+                .map(|(a, b)| (*a as f64) * (*b as f64))
+                .sum::<f64>()
+        };
+        let (lhs, rhs) = (dot(&vx, &y), dot(&x, &vty));
+        assert!((lhs - rhs).abs() <= 1e-5 * lhs.abs(), "{lhs} vs {rhs}");
+        // a constant field is the uniform blur
+        let flat = Array2::from_elem((21, 26), 1.3f32);
+        let u = VaryingBlur::new(flat.view(), 1.1).unwrap();
+        let k = Kernel::new(&Psf::Gaussian { sigma: 1.3 }).unwrap();
+        let (a, b) = (u.apply(x.view()), blur(x.view(), &k));
+        assert!(a.iter().zip(b.iter()).all(|(a, b)| (a - b).abs() < 1e-3));
+        assert!(VaryingBlur::new(flat.view(), 1.0).is_err());
+        assert!(VaryingBlur::new(flat.mapv(|v| -v).view(), 1.1).is_err());
     }
 
     #[test]

@@ -11,6 +11,7 @@ use crate::error::{Error, Result};
 use crate::frames::validate_frames;
 use crate::illumination::{IlluminationConfig, estimate_gain};
 use crate::least_squares::{LeastSquaresConfig, SolveReport, least_squares};
+use crate::map::{MapConfig, map};
 use crate::operator::{Operator, OperatorConfig};
 use crate::robust::{RobustConfig, robust};
 use crate::system::System;
@@ -22,13 +23,26 @@ pub enum Solver {
     LeastSquares(LeastSquaresConfig),
     /// Robust L1 (+ optional BTV / Tikhonov) after Farsiu et al., by steepest descent.
     Robust(RobustConfig),
+    /// Regularised MAP (Huber data, BTV + smoothness prior) with automatic weights
+    /// from the noise level, by preconditioned NLCG to convergence ([`crate::map`]).
+    Map(MapConfig),
 }
 
 impl Default for Solver {
     /// The thesis's Table 3.3 setting: Farsiu's robust L1 reconstruction without
-    /// regularisation.
+    /// regularisation. For best results use [`Solver::recommended`].
     fn default() -> Self {
         Solver::Robust(RobustConfig::default())
+    }
+}
+
+impl Solver {
+    /// The recommended method: [`Solver::Map`] with its defaults (automatic
+    /// regularisation from the estimated noise level). It beats the unregularised
+    /// default on every data set and noise level of ch 3.7.3, by 3–27 %
+    /// (`docs/results/superres.md`).
+    pub fn recommended() -> Self {
+        Solver::Map(MapConfig::default())
     }
 }
 
@@ -59,7 +73,9 @@ impl Default for FrameWeighting {
     }
 }
 
-/// Parameters of [`reconstruct`].
+/// Parameters of [`reconstruct`]. `Default` is the thesis's Table 3.3 setting
+/// (unregularised robust L1); [`ReconstructionConfig::recommended`] is the
+/// recommended regularised reconstruction.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct ReconstructionConfig {
     /// Magnification, PSF and interpolation of the imaging model.
@@ -70,6 +86,16 @@ pub struct ReconstructionConfig {
     pub illumination: Option<IlluminationConfig>,
     /// Outlier-frame handling.
     pub weighting: FrameWeighting,
+}
+
+impl ReconstructionConfig {
+    /// The defaults with the recommended solver ([`Solver::recommended`]).
+    pub fn recommended() -> Self {
+        Self {
+            solver: Solver::recommended(),
+            ..Default::default()
+        }
+    }
 }
 
 /// What happened to one frame.
@@ -124,7 +150,45 @@ pub fn reconstruct_weighted(
     prior: Option<&[(f64, Option<String>)]>,
     config: &ReconstructionConfig,
 ) -> Result<Reconstruction> {
+    let inputs = FrameInputs {
+        prior,
+        ..Default::default()
+    };
+    reconstruct_with(frames, transforms, reference, &inputs, config)
+}
+
+/// Optional per-frame inputs of [`reconstruct_with`].
+#[derive(Debug, Clone, Copy, Default)]
+pub struct FrameInputs<'a> {
+    /// Prior frame weights in [0, 1] with reasons (e.g. from registration quality; 0
+    /// drops a frame), one per frame.
+    pub prior: Option<&'a [(f64, Option<String>)]>,
+    /// Per-frame spatially varying Gaussian blur applied before the PSF
+    /// ([`Operator::set_blur_field`]): standard deviation in HR pixels per pixel of the
+    /// reference's HR grid, one optional field per frame. A known blur field removes
+    /// the model error of a single PSF.
+    pub blur_sigma: Option<&'a [Option<Image>]>,
+}
+
+/// [`reconstruct`] with optional per-frame inputs ([`FrameInputs`]).
+pub fn reconstruct_with(
+    frames: &[Image],
+    transforms: &[Transform],
+    reference: usize,
+    inputs: &FrameInputs<'_>,
+    config: &ReconstructionConfig,
+) -> Result<Reconstruction> {
+    let prior = inputs.prior;
     validate_frames(frames, reference)?;
+    if let Some(b) = inputs.blur_sigma
+        && b.len() != frames.len()
+    {
+        return Err(Error::SizeMismatch {
+            what: "number of blur fields vs frames",
+            expected: (frames.len(), 0),
+            got: (b.len(), 0),
+        });
+    }
     if transforms.len() != frames.len() {
         return Err(Error::SizeMismatch {
             what: "number of transforms vs frames",
@@ -201,13 +265,20 @@ pub fn reconstruct_weighted(
             .collect::<Result<_>>()?,
     };
     let dims: Vec<_> = frames.iter().map(|f| f.dim()).collect();
-    let op = Operator::new(
+    let mut op = Operator::new(
         frames[reference].dim(),
         &dims,
         transforms,
         Some(&gains),
         &config.operator,
     )?;
+    if let Some(fields) = inputs.blur_sigma {
+        for (k, f) in fields.iter().enumerate() {
+            if let Some(f) = f {
+                op.set_blur_field(k, Some(f.view()))?;
+            }
+        }
+    }
 
     let supports: Vec<Array2<f32>> = (0..frames.len())
         .map(|k| op.support(k).unwrap_or_else(|| Array2::zeros(dims[k])))
@@ -252,6 +323,7 @@ pub fn reconstruct_weighted(
         match &config.solver {
             Solver::LeastSquares(c) => least_squares(&system, x0.view(), c),
             Solver::Robust(c) => robust(&system, x0.view(), c),
+            Solver::Map(c) => map(&system, x0.view(), c),
         }
     };
     let (mut x, mut report) = solve(&reports)?;

@@ -46,6 +46,37 @@ impl Default for BtvConfig {
     }
 }
 
+impl BtvConfig {
+    /// `S_α = Σ_{pairs per pixel} α^{|l|+|m|}`: the BTV weight of one pixel's pairs
+    /// (half the full-window sum), i.e. how many unit-weight difference terms BTV counts
+    /// per pixel. `(Σ_{|l| <= P} α^{|l|})² - 1`, halved.
+    pub fn pair_weight(&self) -> f64 {
+        let p = self.window as i32;
+        let line: f64 = (-p..=p).map(|l| self.decay.powi(l.abs())).sum();
+        0.5 * (line * line - 1.0)
+    }
+}
+
+/// The mean half-quadratic weight `1 / sqrt((x_p - x_q)² + ε²)` of BTV's pairs at `x`
+/// (pair weights `α^{|l|+|m|}`): the average curvature of the Charbonnier penalties.
+pub(crate) fn btv_mean_curvature(x: ArrayView2<'_, f32>, cfg: &BtvConfig) -> f64 {
+    let eps2 = (cfg.epsilon * cfg.epsilon) as f32;
+    pair_mean(&x, cfg, |d| 1.0 / (d * d + eps2).sqrt())
+}
+
+/// `Σ_pairs w_d f(x_p - x_q) / Σ_pairs w_d` (0 for an image without pairs).
+fn pair_mean(x: &ArrayView2<'_, f32>, cfg: &BtvConfig, f: impl Fn(f32) -> f32 + Sync) -> f64 {
+    let num = sum_pairs(x, cfg, |p, q, wt| (wt * f(x[p] - x[q])) as f64);
+    let den = sum_pairs(x, cfg, |_, _, wt| wt as f64);
+    if den > 0.0 { num / den } else { 0.0 }
+}
+
+/// The BTV-weighted mean absolute difference `Σ_pairs w_d |x_p - x_q| / Σ_pairs w_d`
+/// of `x`: the maximum-likelihood scale `b` of a Laplacian prior on the differences.
+pub(crate) fn btv_mean_abs_difference(x: ArrayView2<'_, f32>, cfg: &BtvConfig) -> f64 {
+    pair_mean(&x, cfg, f32::abs)
+}
+
 /// The offsets of the full window except `(0, 0)`, with their weights.
 fn offsets(cfg: &BtvConfig) -> Vec<(isize, isize, f32)> {
     let p = cfg.window as isize;
@@ -131,6 +162,112 @@ pub fn btv_gradient(x: ArrayView2<'_, f32>, cfg: &BtvConfig) -> Image {
             }
         });
     g
+}
+
+/// The in-image column range `x0..x1` of pixels `p` whose neighbour `p + (l, ·)` is
+/// also inside a row of `w` pixels.
+#[inline]
+fn overlap(l: isize, w: usize) -> (usize, usize) {
+    (
+        0isize.max(-l) as usize,
+        (w as isize).min(w as isize - l).max(0) as usize,
+    )
+}
+
+/// The window offsets `(l, m)` whose neighbour row `y + m` lies inside an `h x w`
+/// image, as `(weight, x0, x1, start)`: pixels `x0..x1` of row `y` pair with the run
+/// of neighbours that begins at `start` of the row-major buffer.
+fn row_pairs(
+    y: usize,
+    (h, w): (usize, usize),
+    offs: &[(isize, isize, f32)],
+) -> impl Iterator<Item = (f32, usize, usize, usize)> + '_ {
+    offs.iter().filter_map(move |&(l, m, wt)| {
+        let yy = y as isize + m;
+        if yy < 0 || yy >= h as isize {
+            return None;
+        }
+        let (x0, x1) = overlap(l, w);
+        Some((wt, x0, x1, yy as usize * w + (x0 as isize + l) as usize))
+    })
+}
+
+/// `(BTV(x), ∇BTV(x))` in one pass over the window (row slices, parallel over rows):
+/// the energy as half the full-window sum, the gradient as the gather
+/// `g_p = Σ_d w_d ρ'(x_p - x_{p+d})`.
+pub fn btv_energy_gradient(x: ArrayView2<'_, f32>, cfg: &BtvConfig) -> (f64, Image) {
+    let (h, w) = x.dim();
+    let eps = cfg.epsilon as f32;
+    let offs = offsets(cfg);
+    let xs = x.as_standard_layout();
+    let mut g = Image::zeros((h, w));
+    let Some(data) = xs.as_slice() else {
+        return (f64::NAN, g);
+    };
+    let energy: f64 = g
+        .axis_iter_mut(Axis(0))
+        .into_par_iter()
+        .enumerate()
+        .map(|(y, mut grow)| {
+            let Some(out) = grow.as_slice_mut() else {
+                return f64::NAN;
+            };
+            let src = &data[y * w..(y + 1) * w];
+            let mut e = 0.0f64;
+            for (wt, x0, x1, start) in row_pairs(y, (h, w), &offs) {
+                let nb = &data[start..start + (x1 - x0)];
+                let mut row_e = 0.0f32;
+                for ((o, a), b) in out[x0..x1].iter_mut().zip(&src[x0..x1]).zip(nb) {
+                    let (v, dv) = charbonnier(a - b, eps);
+                    row_e += v;
+                    *o += wt * dv;
+                }
+                e += (wt * row_e) as f64;
+            }
+            0.5 * e
+        })
+        .sum();
+    (energy, g)
+}
+
+/// The curvature of the half-quadratic majorant of BTV at `x` along `v`:
+/// `Σ_pairs w_d (v_p - v_q)² / sqrt((x_p - x_q)² + ε²)`. Because `ρ'(t)/t` of the
+/// Charbonnier penalty decreases in `|t|`,
+/// `BTV(x + s v) <= BTV(x) + s <∇BTV(x), v> + ½ s² btv_curvature(x, v)` for every `s`.
+/// NaN if the sizes differ.
+pub fn btv_curvature(x: ArrayView2<'_, f32>, v: ArrayView2<'_, f32>, cfg: &BtvConfig) -> f64 {
+    let (h, w) = x.dim();
+    if v.dim() != (h, w) {
+        return f64::NAN;
+    }
+    let eps2 = (cfg.epsilon * cfg.epsilon) as f32;
+    let offs = offsets(cfg);
+    let (xs, vs) = (x.as_standard_layout(), v.as_standard_layout());
+    let (Some(xd), Some(vd)) = (xs.as_slice(), vs.as_slice()) else {
+        return f64::NAN;
+    };
+    (0..h)
+        .into_par_iter()
+        .map(|y| {
+            let (xa, va) = (&xd[y * w..(y + 1) * w], &vd[y * w..(y + 1) * w]);
+            let mut c = 0.0f64;
+            for (wt, x0, x1, b0) in row_pairs(y, (h, w), &offs) {
+                let b1 = b0 + (x1 - x0);
+                let mut acc = 0.0f32;
+                for (((xa, xb), va), vb) in xa[x0..x1]
+                    .iter()
+                    .zip(&xd[b0..b1])
+                    .zip(&va[x0..x1])
+                    .zip(&vd[b0..b1])
+                {
+                    let (dx, dv) = (xa - xb, va - vb);
+                    acc += dv * dv / (dx * dx + eps2).sqrt();
+                }
+                c += (wt * acc) as f64;
+            }
+            0.5 * c
+        })
+        .sum()
 }
 
 /// `||Γ x||²`: squared forward differences along both axes.

@@ -18,20 +18,11 @@
 use imaging::Image;
 use ndarray::ArrayView2;
 
+use crate::descent::{Descent, Penalty, StepRule, Terms, minimise};
 use crate::error::{Error, Result};
 use crate::least_squares::{SolveReport, check_x0};
-use crate::regularize::{
-    BtvConfig, btv_directional, btv_energy, btv_gradient, charbonnier, tikhonov_energy, tikhonov_normal,
-};
-use crate::system::{System, axpy, dot};
-
-/// Bracket growth factor of the line search.
-const BRACKET_GROWTH: f32 = 2.0;
-/// At most this many bracket expansions (2^40 times the first trial step).
-const MAX_BRACKET_STEPS: usize = 40;
-/// The line search stops once the directional derivative has fallen to this fraction
-/// of its value at the start: more precision does not speed up the descent.
-const LINE_SEARCH_REDUCTION: f64 = 1e-2;
+use crate::regularize::BtvConfig;
+use crate::system::System;
 
 /// The descent method of [`robust`].
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -123,153 +114,18 @@ pub fn robust(
 ) -> Result<(Image, SolveReport)> {
     config.check()?;
     check_x0(system, x0)?;
-    let eps = config.epsilon as f32;
-    let btv = config.btv.filter(|b| b.weight > 0.0);
-    let mu = config.tikhonov;
-    let objective = |e: &[Image], x: &Image| {
-        let mut j = system.weighted_sum(e, e, |a, _| charbonnier(a, eps).0 as f64);
-        if let Some(b) = &btv {
-            j += b.weight * btv_energy(x.view(), b);
-        }
-        if mu > 0.0 {
-            j += 0.5 * mu * tikhonov_energy(x.view());
-        }
-        j
+    let terms = Terms {
+        data: Penalty::Charbonnier(config.epsilon as f32),
+        btv: config.btv,
+        tikhonov: config.tikhonov,
     };
-    let gradient = |e: &[Image], x: &Image| {
-        let mut g = system.back_project(e, |v| charbonnier(v, eps).1);
-        if let Some(b) = &btv {
-            axpy(&mut g, b.weight as f32, &btv_gradient(x.view(), b));
-        }
-        if mu > 0.0 {
-            axpy(&mut g, mu as f32, &tikhonov_normal(x.view()));
-        }
-        g
+    let how = Descent {
+        conjugate: config.method == RobustMethod::ConjugateGradient,
+        iterations: config.iterations,
+        tolerance: config.tolerance,
+        step: StepRule::Exact(config.line_search_steps),
+        reuse_step: true,
     };
-
-    let mut x = x0.to_owned();
-    let mut e = system.residuals(x.view());
-    let mut report = SolveReport {
-        objective: vec![objective(&e, &x)],
-        ..Default::default()
-    };
-    let mut g = gradient(&e, &x);
-    let gg0 = dot(&g, &g);
-    let mut step: Option<f32> = None;
-    let mut d = g.mapv(|v| -v);
-    let mut g_prev: Option<Image> = None;
-    for _ in 0..config.iterations {
-        let gg = dot(&g, &g);
-        if gg <= config.tolerance * config.tolerance * gg0 || gg == 0.0 {
-            report.converged = true;
-            break;
-        }
-        match (&config.method, &g_prev) {
-            (RobustMethod::ConjugateGradient, Some(gp)) => {
-                // Polak–Ribière+: beta = max(0, <g, g - g_prev> / <g_prev, g_prev>)
-                let beta = ((gg - dot(&g, gp)) / dot(gp, gp)).max(0.0) as f32;
-                ndarray::Zip::from(&mut d)
-                    .and(&g)
-                    .for_each(|d, g| *d = beta * *d - g);
-                if dot(&d, &g) >= 0.0 {
-                    d = g.mapv(|v| -v);
-                }
-            }
-            _ => d = g.mapv(|v| -v),
-        }
-        let q = system.operator.forward_unchecked(d.view());
-        // Tikhonov part of the directional derivative: a + s b
-        let (tik_a, tik_b) = if mu > 0.0 {
-            let nd = tikhonov_normal(d.view());
-            (mu * dot(&x, &nd), mu * dot(&d, &nd))
-        } else {
-            (0.0, 0.0)
-        };
-        let slope = |s: f32| {
-            let mut v = system.weighted_sum(&e, &q, |e, q| (charbonnier(e + s * q, eps).1 * q) as f64);
-            if let Some(b) = &btv {
-                v += b.weight * btv_directional(x.view(), d.view(), s, b);
-            }
-            v + tik_a + s as f64 * tik_b
-        };
-        let s0 = slope(0.0);
-        if s0.is_nan() || s0 >= 0.0 {
-            report.converged = true;
-            break;
-        }
-        // first trial: the previous step, or a Newton step on the data term
-        let first = step.unwrap_or_else(|| {
-            let curv = system.weighted_sum(&e, &q, |e, q| {
-                let s = (e * e + eps * eps).sqrt();
-                ((eps * eps / (s * s * s)) * q * q) as f64
-            }) + tik_b;
-            if curv > 0.0 { (-s0 / curv) as f32 } else { 1.0 }
-        });
-        let s = line_search(&slope, s0, first.max(f32::MIN_POSITIVE), config.line_search_steps);
-        if !(s.is_finite() && s > 0.0) {
-            report.converged = true;
-            break;
-        }
-        step = Some(s);
-        axpy(&mut x, s, &d);
-        for (e, q) in e.iter_mut().zip(&q) {
-            axpy(e, s, q);
-        }
-        let g_new = gradient(&e, &x);
-        g_prev = Some(std::mem::replace(&mut g, g_new));
-        report.iterations += 1;
-        report.objective.push(objective(&e, &x));
-    }
+    let (x, _, report) = minimise(system, x0.to_owned(), &terms, &how, None);
     Ok((x, report))
-}
-
-/// Finds `s > 0` with `slope(s) ≈ 0` for a non-decreasing `slope` with `slope(0) = s0 < 0`:
-/// bracket by doubling from `first`, then Illinois regula falsi, `max_evals` evaluations.
-fn line_search(slope: &dyn Fn(f32) -> f64, s0: f64, first: f32, max_evals: usize) -> f32 {
-    let (mut lo, mut flo) = (0.0f32, s0);
-    let mut hi = first;
-    let mut fhi = slope(hi);
-    let mut evals = 1;
-    let mut grow = 0;
-    while fhi < 0.0 && grow < MAX_BRACKET_STEPS {
-        lo = hi;
-        flo = fhi;
-        hi *= BRACKET_GROWTH;
-        fhi = slope(hi);
-        evals += 1;
-        grow += 1;
-    }
-    if fhi < 0.0 {
-        return hi;
-    }
-    let target = LINE_SEARCH_REDUCTION * s0.abs();
-    let mut side = 0i32;
-    while evals < max_evals && fhi.abs() > target {
-        let mid = (lo as f64 - flo * (hi - lo) as f64 / (fhi - flo)) as f32;
-        if !(mid > lo && mid < hi) {
-            break;
-        }
-        let fm = slope(mid);
-        evals += 1;
-        if fm.abs() <= target {
-            return mid;
-        }
-        if fm < 0.0 {
-            lo = mid;
-            flo = fm;
-            if side == -1 {
-                fhi *= 0.5;
-            }
-            side = -1;
-        } else {
-            hi = mid;
-            fhi = fm;
-            if side == 1 {
-                flo *= 0.5;
-            }
-            side = 1;
-        }
-    }
-    // the end with the smaller |slope|
-    if flo.abs() < fhi.abs() && lo > 0.0 { lo } else { hi }
 }

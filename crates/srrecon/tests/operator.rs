@@ -59,6 +59,7 @@ fn adjoint_is_exact_for_every_psf_scale_and_kernel() {
                     scale,
                     psf,
                     interpolation: interp,
+                    ..Default::default()
                 };
                 let t = motions(3, lr, 11);
                 let op = Operator::new(lr, &[lr; 3], &t, None, &cfg).unwrap();
@@ -88,8 +89,20 @@ fn adjoint_is_exact_with_gains_projective_motion_and_other_frame_sizes() {
         psf: Psf::Gaussian { sigma: 1.2 },
         ..Default::default()
     };
-    let op = Operator::new(lr, &dims, &t, Some(&gains), &cfg).unwrap();
+    let mut op = Operator::new(lr, &dims, &t, Some(&gains), &cfg).unwrap();
     check_adjoint(&op, &mut rng);
+    // spatially varying blur on two of the frames (the third keeps the plain PSF)
+    let hr = op.hr_dim();
+    for k in [0, 2] {
+        let field = Array2::from_shape_fn(hr, |(y, x)| 0.3 * k as f32 + 0.02 * (x + y) as f32);
+        op.set_blur_field(k, Some(field.view())).unwrap();
+    }
+    check_adjoint(&op, &mut rng);
+    assert!(
+        op.set_blur_field(1, Some(Array2::from_elem((3, 3), 1.0f32).view()))
+            .is_err()
+    );
+    assert!(op.set_blur_field(7, None).is_err());
 }
 
 #[test]
@@ -102,6 +115,7 @@ fn forward_model_geometry_follows_the_convention() {
         scale,
         psf: Psf::None,
         interpolation: Interpolation::Bilinear,
+        ..Default::default()
     };
     let op = Operator::new(lr, &[lr], &t, None, &cfg).unwrap();
     let hr = Array2::from_shape_fn(op.hr_dim(), |(y, x)| (2.0 * x as f32) + 0.5 * y as f32);

@@ -1,0 +1,396 @@
+//! Regularised maximum-a-posteriori (MAP) reconstruction with an automatically chosen
+//! regularisation weight — the recommended multi-frame method.
+//!
+//! # Objective
+//!
+//! ```text
+//! J(x) = Σ_k Σ_u W_k(u) ρ_δ((H_k x - y_k)(u)) + λ BTV_ε(x) + ½ μ ||Γ x||²
+//! ```
+//!
+//! * `ρ_δ`: the Huber penalty with threshold `δ = k σ̂` ([`DataTerm::Huber`], `k` =
+//!   1.345 by default: 95 % efficiency under Gaussian noise, linear tails for
+//!   outlying pixels and model errors), or plain least squares ([`DataTerm::Quadratic`]).
+//! * `BTV_ε`: bilateral total variation ([`crate::regularize`]) with the Charbonnier
+//!   penalty `sqrt(t² + ε²) - ε`: an edge-preserving (Laplacian-tailed) prior on the
+//!   differences, quadratic below `ε`.
+//! * `||Γ x||²`: squared nearest-neighbour differences, a Gaussian (Wiener-like)
+//!   smoothness prior that keeps weakly observed high frequencies (beyond what the PSF
+//!   passes) from being fitted to noise and model error.
+//! * `σ̂`: the noise standard deviation of the frames, estimated
+//!   ([`crate::noise::estimate_noise`]: robust MAD of a second-difference high-pass)
+//!   or given.
+//!
+//! # Automatic weights (empirical Bayes)
+//!
+//! Read `J / σ̂²` as a negative log posterior: Gaussian noise of variance `σ̂²` per
+//! LR pixel (Huber's centre), a Laplacian prior of scale `b` on the BTV differences
+//! and a Gaussian prior of variance `v` on the nearest differences. BTV is positively
+//! homogeneous of degree one, so the maximum-likelihood prior scale of an image `x`
+//! is its weighted mean absolute difference, `b = BTV(x) / (S_α N)` with
+//! `S_α = Σ_pairs α^{|l|+|m|}` the pair weight per pixel
+//! ([`crate::regularize::BtvConfig::pair_weight`]); likewise `v = ||Γ x||² / 2N`.
+//! Estimated on the initial (bicubic) estimate `x_0`, they give
+//!
+//! ```text
+//! λ = c_λ σ̂² / (S_α b̂),      μ = c_μ σ̂² / v̂,      ε = κ σ̂ / sqrt(a)
+//! ```
+//!
+//! with `a = Σ_k Σ_u W_k(u) / N` the data samples per HR pixel (`σ̂ / sqrt(a)` is the
+//! noise of a per-pixel average of the data, the size of noise-driven differences).
+//! Exact MAP would have `c = 1`; MAP estimates under such priors are far smoother
+//! than the images the prior describes (and `b̂`, `v̂` come from a blurred pilot), so
+//! the constants are below one: `c_λ` = [`AUTO_BTV`], `c_μ` = [`AUTO_SMOOTHNESS`],
+//! `κ` = [`EDGE_SCALE`]. They were calibrated once (`examples/calibrate_map.rs`), on
+//! the `mixed` and `foliage` scenes at magnifications 2 and 1.5 with 6 and 8 frames
+//! and noise σ 1, 3 and 6 (12 bursts) — not on the thesis's data sets, which serve as
+//! the test — and are the same for every input. With the correct PSF the mean log
+//! ratio to bicubic is flat near its optimum: `c_λ` 0.2–0.3 with `c_μ` 0–0.005 all lie
+//! within 0.3 % of it, and `c_λ` = 0.2 was best at σ 1, within 0.5 % at σ 3 and 6 — the
+//! `σ̂²` law holds, where a law `λ ∝ σ̂` needed a constant four times larger at σ 6
+//! than at σ 1. `κ` in 1–4 changed it by under 1 %. `c_μ` = 0.005, the upper end of
+//! that flat region, is for robustness: with the PSF 25 % too wide the smoothness term
+//! gains 10–15 %. (Over bursts with a PSF 20 % too narrow and 25 % too wide as well,
+//! the optimum moves to `c_λ` ≈ 0.3–0.4, `c_μ` ≈ 0.01, 1.2 % better there and 1 % worse
+//! with the correct PSF; the defaults assume the model the caller gives is right.)
+//!
+//! # Solver
+//!
+//! Nonlinear conjugate gradients (Polak–Ribière+) with the closed-form step that
+//! minimises the half-quadratic majorant of `J` along the search direction (Labat &
+//! Idier 2008; the step never increases `J`), preconditioned by the circulant
+//! approximation of the Hessian (Nguyen, Milanfar & Golub 2001: the data term as a
+//! shift-invariant blur at `a` samples per pixel, the prior at its mean curvature on
+//! the initial estimate), applied by FFT. It runs to convergence — until the
+//! preconditioned gradient norm `sqrt(<∇J, P ∇J>)` has fallen by
+//! [`MapConfig::tolerance`] — typically in 10–30 iterations, each one forward and one
+//! adjoint application of the operator plus two passes over the BTV window.
+
+//!
+//! ```
+//! use imaging::geometry::Transform;
+//! use srrecon::operator::{Operator, OperatorConfig};
+//! use srrecon::{ReconstructionConfig, reconstruct};
+//!
+//! let op_cfg = OperatorConfig { scale: 2.0, ..Default::default() };
+//! let lr = (32, 32);
+//! let t: Vec<Transform> = (0..4).map(|k| Transform::translation(0.5 * (k % 2) as f64, 0.5 * (k / 2) as f64)).collect();
+//! let op = Operator::new(lr, &[lr; 4], &t, None, &op_cfg).unwrap();
+//! let hr = ndarray::Array2::from_shape_fn(op.hr_dim(), |(y, x)| 100.0 + 50.0 * ((x + y) as f32 * 0.2).sin());
+//! let frames = op.forward(hr.view()).unwrap();
+//! let cfg = ReconstructionConfig { operator: op_cfg, ..ReconstructionConfig::recommended() };
+//! let rec = reconstruct(&frames, &t, 0, &cfg).unwrap();
+//! let chosen = rec.solve.map.unwrap();
+//! assert!(rec.solve.converged && chosen.btv_weight > 0.0);
+//! ```
+
+use imaging::Image;
+use ndarray::ArrayView2;
+
+use crate::descent::{Descent, Penalty, StepRule, Terms, minimise};
+use crate::error::{Error, Result};
+use crate::least_squares::{SolveReport, check_x0};
+use crate::noise::{NoiseConfig, estimate_noise};
+use crate::regularize::{BtvConfig, btv_mean_abs_difference, btv_mean_curvature, tikhonov_energy};
+use crate::spectral::{Preconditioner, SpectralModel};
+use crate::system::System;
+
+/// The data term of [`map`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum DataTerm {
+    /// `½ e²`: maximum likelihood under Gaussian noise.
+    Quadratic,
+    /// Huber with threshold `δ = k σ̂` (grey levels): quadratic for `|e| <= δ`,
+    /// linear beyond, so outlying pixels (occlusions, misregistration, model error)
+    /// count like in the L1 term.
+    Huber {
+        /// Threshold in noise standard deviations (> 0). 1.345 gives 95 % of least
+        /// squares' efficiency under Gaussian noise (Huber 1964).
+        k: f64,
+    },
+}
+
+impl Default for DataTerm {
+    fn default() -> Self {
+        DataTerm::Huber { k: HUBER_K }
+    }
+}
+
+/// Huber's constant for 95 % efficiency under Gaussian noise.
+pub const HUBER_K: f64 = 1.345;
+
+/// Where the noise level `σ̂` comes from.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum NoiseLevel {
+    /// Estimated from the frames that carry data weight ([`estimate_noise`]).
+    Estimate(NoiseConfig),
+    /// Known standard deviation, grey levels (>= 0).
+    Known(f64),
+}
+
+impl Default for NoiseLevel {
+    fn default() -> Self {
+        NoiseLevel::Estimate(NoiseConfig::default())
+    }
+}
+
+/// How the prior weights `λ` (BTV) and `μ` (Tikhonov) are chosen.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Weights {
+    /// Empirical Bayes (module docs): `λ = btv σ̂² / (S_α b̂)`, `μ = smoothness σ̂² / v̂`.
+    Auto {
+        /// `c_λ` (dimensionless, > 0). Default [`AUTO_BTV`].
+        btv: f64,
+        /// `c_μ` (dimensionless, >= 0). Default [`AUTO_SMOOTHNESS`].
+        smoothness: f64,
+    },
+    /// Fixed weights, relative to the per-LR-pixel data term.
+    Fixed {
+        /// `λ` (>= 0).
+        btv: f64,
+        /// `μ` (>= 0).
+        tikhonov: f64,
+    },
+}
+
+impl Default for Weights {
+    fn default() -> Self {
+        Weights::Auto {
+            btv: AUTO_BTV,
+            smoothness: AUTO_SMOOTHNESS,
+        }
+    }
+}
+
+/// Default `c_λ` of [`Weights::Auto`].
+pub const AUTO_BTV: f64 = 0.2;
+/// Default `c_μ` of [`Weights::Auto`].
+pub const AUTO_SMOOTHNESS: f64 = 0.005;
+/// Default edge scale `κ` of [`MapConfig::edge`].
+pub const EDGE_SCALE: f64 = 2.0;
+
+/// Parameters of [`map`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MapConfig {
+    /// Data term. Default: Huber, `k` = [`HUBER_K`].
+    pub data: DataTerm,
+    /// Noise level. Default: estimated from the frames.
+    pub noise: NoiseLevel,
+    /// Smallest noise level used, grey levels: the quantisation noise of 8-bit data,
+    /// `1/√12`, so that noise-free input still gets a well-posed problem. Default
+    /// 0.2887.
+    pub min_sigma: f64,
+    /// Prior weights. Default: automatic ([`Weights::Auto`]).
+    pub weights: Weights,
+    /// BTV window half-size `P`, HR pixels. Default 2.
+    pub window: usize,
+    /// BTV spatial decay `α` in (0, 1]. Default 0.7.
+    pub decay: f64,
+    /// Edge scale `κ` (> 0): the Charbonnier `ε` of BTV is `κ σ̂ / sqrt(a)` grey levels.
+    /// Default [`EDGE_SCALE`].
+    pub edge: f64,
+    /// Maximum NLCG iterations. Default 40.
+    pub iterations: usize,
+    /// Convergence: stop when `sqrt(<∇J, P ∇J>)` has fallen to this fraction of its
+    /// initial value. Default 1e-2 (the estimate then changes by well under a grey
+    /// level per further iteration).
+    pub tolerance: f64,
+    /// Use the circulant preconditioner. Default true.
+    pub precondition: bool,
+    /// Floor of the preconditioner's symbol, as a fraction of the data curvature
+    /// `a`. Default 1e-3.
+    pub preconditioner_floor: f64,
+}
+
+impl Default for MapConfig {
+    fn default() -> Self {
+        Self {
+            data: DataTerm::default(),
+            noise: NoiseLevel::default(),
+            min_sigma: 1.0 / 12f64.sqrt(),
+            weights: Weights::default(),
+            window: 2,
+            decay: 0.7,
+            edge: EDGE_SCALE,
+            iterations: 40,
+            tolerance: 1e-2,
+            precondition: true,
+            preconditioner_floor: 1e-3,
+        }
+    }
+}
+
+/// The parameters [`map`] chose.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct MapReport {
+    /// Noise standard deviation used, grey levels (estimated or given, at least
+    /// `min_sigma`).
+    pub noise_sigma: f64,
+    /// Data samples per HR pixel, `a`.
+    pub samples_per_pixel: f64,
+    /// Prior scale `b̂` (weighted mean absolute difference of the initial estimate),
+    /// grey levels.
+    pub prior_scale: f64,
+    /// Prior variance `v̂` (mean squared nearest difference of the initial estimate).
+    pub prior_variance: f64,
+    /// BTV weight `λ`.
+    pub btv_weight: f64,
+    /// Tikhonov weight `μ`.
+    pub tikhonov_weight: f64,
+    /// Charbonnier `ε` of BTV, grey levels.
+    pub edge_epsilon: f64,
+    /// Huber threshold `δ`, grey levels (`None` for the quadratic data term).
+    pub huber_delta: Option<f64>,
+}
+
+/// Smallest prior scale / variance used (grey levels, grey levels²), so that a flat
+/// initial estimate does not give an infinite weight.
+const MIN_PRIOR_SCALE: f64 = 1e-3;
+
+impl MapConfig {
+    fn check(&self) -> Result<()> {
+        let bad = |name, value: f64, reason| Err(Error::InvalidParameter { name, value, reason });
+        if self.iterations == 0 {
+            return bad("iterations", 0.0, "must be >= 1");
+        }
+        if self.window == 0 {
+            return bad("btv window", 0.0, "must be >= 1");
+        }
+        let positive = [
+            ("min_sigma", self.min_sigma),
+            ("edge", self.edge),
+            ("preconditioner_floor", self.preconditioner_floor),
+        ];
+        for (name, v) in positive {
+            if !(v.is_finite() && v > 0.0) {
+                return bad(name, v, "must be finite and > 0");
+            }
+        }
+        if !(self.tolerance.is_finite() && self.tolerance >= 0.0) {
+            return bad("tolerance", self.tolerance, "must be finite and >= 0");
+        }
+        if !(self.decay.is_finite() && self.decay > 0.0 && self.decay <= 1.0) {
+            return bad("btv decay", self.decay, "must be in (0, 1]");
+        }
+        if let DataTerm::Huber { k } = self.data
+            && !(k.is_finite() && k > 0.0)
+        {
+            return bad("huber k", k, "must be finite and > 0");
+        }
+        let (b, t, btv_reason) = match self.weights {
+            Weights::Auto { btv, smoothness } => (btv, smoothness, "must be finite and > 0"),
+            Weights::Fixed { btv, tikhonov } => (btv, tikhonov, "must be finite and >= 0"),
+        };
+        let auto = matches!(self.weights, Weights::Auto { .. });
+        if !(b.is_finite() && (b > 0.0 || (!auto && b == 0.0))) {
+            return bad("btv weight", b, btv_reason);
+        }
+        if !(t.is_finite() && t >= 0.0) {
+            return bad("smoothness weight", t, "must be finite and >= 0");
+        }
+        if let NoiseLevel::Known(s) = self.noise
+            && !(s.is_finite() && s >= 0.0)
+        {
+            return bad("noise sigma", s, "must be finite and >= 0");
+        }
+        Ok(())
+    }
+}
+
+/// The noise level of the frames that carry weight in `system`.
+fn noise_sigma(system: &System<'_>, level: &NoiseLevel) -> Result<f64> {
+    match level {
+        NoiseLevel::Known(s) => Ok(*s),
+        NoiseLevel::Estimate(cfg) => {
+            let used: Vec<&Image> = system
+                .frames
+                .iter()
+                .zip(system.weights)
+                .filter(|(_, w)| w.iter().any(|&v| v > 0.0))
+                .map(|(f, _)| f)
+                .collect();
+            Ok(estimate_noise(&used, cfg)?.sigma)
+        }
+    }
+}
+
+/// Minimises the MAP objective (module docs) from `x0`; the report's `map` field
+/// carries the chosen parameters.
+pub fn map(system: &System<'_>, x0: ArrayView2<'_, f32>, config: &MapConfig) -> Result<(Image, SolveReport)> {
+    config.check()?;
+    check_x0(system, x0)?;
+    let sigma = noise_sigma(system, &config.noise)?.max(config.min_sigma);
+    let (h, w) = system.operator.hr_dim();
+    let n = (h * w) as f64;
+    let total_weight: f64 = system
+        .weights
+        .iter()
+        .map(|w| w.iter().map(|&v| v as f64).sum::<f64>())
+        .sum();
+    let a = total_weight / n;
+    if !(a.is_finite() && a > 0.0) {
+        return Err(Error::NoUsableFrames("no data weight on the HR grid"));
+    }
+    let mut btv = BtvConfig {
+        weight: 0.0,
+        window: config.window,
+        decay: config.decay,
+        epsilon: config.edge * sigma / a.sqrt(),
+    };
+    let prior_scale = btv_mean_abs_difference(x0, &btv);
+    let prior_variance = tikhonov_energy(x0) / (2.0 * n);
+    let (lambda, mu) = match config.weights {
+        Weights::Auto {
+            btv: cl,
+            smoothness: cm,
+        } => (
+            cl * sigma * sigma / (btv.pair_weight() * prior_scale.max(MIN_PRIOR_SCALE)),
+            cm * sigma * sigma / prior_variance.max(MIN_PRIOR_SCALE),
+        ),
+        Weights::Fixed { btv, tikhonov } => (btv, tikhonov),
+    };
+    btv.weight = lambda;
+    let (data, huber_delta) = match config.data {
+        DataTerm::Quadratic => (Penalty::Quadratic, None),
+        DataTerm::Huber { k } => (Penalty::Huber((k * sigma) as f32), Some(k * sigma)),
+    };
+    let terms = Terms {
+        data,
+        btv: Some(btv),
+        tikhonov: mu,
+    };
+    let precondition = config.precondition.then(|| {
+        let model = SpectralModel {
+            samples_per_pixel: a,
+            prior: lambda * btv_mean_curvature(x0, &btv),
+            window: btv.window,
+            decay: btv.decay,
+            tikhonov: mu,
+            floor: config.preconditioner_floor,
+        };
+        Preconditioner::new(
+            (h, w),
+            &system.operator.mean_kernel(),
+            system.operator.interpolation(),
+            &model,
+        )
+    });
+    let how = Descent {
+        conjugate: true,
+        iterations: config.iterations,
+        tolerance: config.tolerance,
+        step: StepRule::Majorize,
+        reuse_step: false,
+    };
+    let (x, _, mut report) = minimise(system, x0.to_owned(), &terms, &how, precondition.as_ref());
+    report.map = Some(MapReport {
+        noise_sigma: sigma,
+        samples_per_pixel: a,
+        prior_scale,
+        prior_variance,
+        btv_weight: lambda,
+        tikhonov_weight: mu,
+        edge_epsilon: btv.epsilon,
+        huber_delta,
+    });
+    Ok((x, report))
+}

@@ -1,0 +1,370 @@
+//! The recommended reconstruction (regularised MAP with automatic weights) and the
+//! noise estimator it relies on.
+
+mod common;
+
+use common::{Rng, rmse_inner, scene};
+use imaging::Image;
+use imaging::forward::ForwardModel;
+use imaging::geometry::Transform;
+use imaging::resample::Psf;
+use imaging::scenes::{Scene, render};
+use ndarray::Array2;
+use srrecon::baseline::bicubic;
+use srrecon::map::{DataTerm, MapConfig, NoiseLevel, Weights, map};
+use srrecon::noise::{NoiseConfig, estimate_noise};
+use srrecon::operator::{Operator, OperatorConfig};
+use srrecon::robust::RobustConfig;
+use srrecon::system::System;
+use srrecon::{Error, FrameInputs, ReconstructionConfig, Solver, reconstruct, reconstruct_with};
+
+/// HR border left out of error measures (seen by fewer frames).
+const MARGIN: usize = 8;
+/// Magnification and PSF of the thesis's data set 1.
+const SCALE: f64 = 1.8;
+const PSF_SIGMA: f64 = std::f64::consts::SQRT_2;
+
+struct Burst {
+    truth: Image,
+    frames: Vec<Image>,
+    transforms: Vec<Transform>,
+}
+
+/// 8 frames of `scene` (HR 144x144) by the forward model: affine motion, Gaussian PSF,
+/// noise `sigma`, 8-bit quantisation.
+fn burst(scene_kind: Scene, sigma: f64, seed: u64) -> Burst {
+    let hr = render(scene_kind, (144, 144), seed).unwrap();
+    let sim = ForwardModel {
+        frames: 8,
+        scale: SCALE,
+        psf: Psf::Gaussian { sigma: PSF_SIGMA },
+        noise_sigma: sigma,
+        seed: seed + 50,
+        ..Default::default()
+    }
+    .simulate(hr.view())
+    .unwrap();
+    Burst {
+        truth: hr,
+        frames: sim.frames,
+        transforms: sim.truth.iter().map(|t| t.transform).collect(),
+    }
+}
+
+fn config(solver: Solver) -> ReconstructionConfig {
+    ReconstructionConfig {
+        operator: OperatorConfig {
+            scale: SCALE,
+            psf: Psf::Gaussian { sigma: PSF_SIGMA },
+            ..Default::default()
+        },
+        solver,
+        ..Default::default()
+    }
+}
+
+#[test]
+fn noise_estimate_is_within_15_percent() {
+    // a smooth textured scene, blurred as by optics, with exact Gaussian noise
+    let clean = imaging::blur::gaussian_blur(scene((120, 130)).view(), 1.0).unwrap();
+    for (i, &sigma) in [1.0, 3.0, 6.0].iter().enumerate() {
+        let frames: Vec<Image> = (0..4)
+            .map(|k| common::add_noise(&clean, sigma, 10 * i as u64 + k))
+            .collect();
+        let refs: Vec<&Image> = frames.iter().collect();
+        let e = estimate_noise(&refs, &NoiseConfig::default()).unwrap();
+        eprintln!(
+            "sigma {sigma}: estimate {:.3} from {} windows",
+            e.sigma, e.windows
+        );
+        assert!((e.sigma / sigma - 1.0).abs() < 0.15, "sigma {sigma}: {e:?}");
+    }
+    // forward-model frames of two procedural scenes (8-bit: noise + quantisation)
+    for scene_kind in [Scene::Foliage, Scene::Texture] {
+        for sigma in [3.0, 6.0] {
+            let b = burst(scene_kind, sigma, 3);
+            let refs: Vec<&Image> = b.frames.iter().collect();
+            let e = estimate_noise(&refs, &NoiseConfig::default()).unwrap();
+            let truth = (sigma * sigma + 1.0 / 12.0).sqrt();
+            eprintln!("{scene_kind:?} sigma {sigma}: estimate {:.3}", e.sigma);
+            assert!(
+                (e.sigma / truth - 1.0).abs() < 0.15,
+                "{scene_kind:?} {sigma}: {e:?}"
+            );
+        }
+    }
+}
+
+#[test]
+fn recommended_beats_bicubic_and_the_unregularised_l1() {
+    // scenes the automatic weights were not calibrated on
+    for (scene_kind, seed) in [(Scene::Text, 5), (Scene::Texture, 6)] {
+        for sigma in [1.0, 6.0] {
+            let b = burst(scene_kind, sigma, seed);
+            let bic = bicubic(b.frames[0].view(), SCALE).unwrap();
+            let rec = reconstruct(&b.frames, &b.transforms, 0, &config(Solver::recommended())).unwrap();
+            let l1 = reconstruct(&b.frames, &b.transforms, 0, &config(Solver::default())).unwrap();
+            let (e_bic, e_map, e_l1) = (
+                rmse_inner(&bic, &b.truth, MARGIN),
+                rmse_inner(&rec.image, &b.truth, MARGIN),
+                rmse_inner(&l1.image, &b.truth, MARGIN),
+            );
+            let m = rec.solve.map.unwrap();
+            eprintln!(
+                "{scene_kind:?} sigma {sigma}: bicubic {e_bic:.3}  L1 {e_l1:.3}  MAP {e_map:.3} ({:.3}) in {} iterations, sigma^ {:.2} lambda {:.4} mu {:.5}",
+                e_map / e_bic,
+                rec.solve.iterations,
+                m.noise_sigma,
+                m.btv_weight,
+                m.tikhonov_weight
+            );
+            assert!(rec.solve.converged, "{scene_kind:?} {sigma}: did not converge");
+            assert!(
+                e_map < 0.8 * e_bic,
+                "{scene_kind:?} {sigma}: MAP {e_map} vs bicubic {e_bic}"
+            );
+            // at high noise the unregularised L1 amplifies the noise
+            if sigma > 3.0 {
+                assert!(
+                    e_map < 0.9 * e_l1,
+                    "{scene_kind:?} {sigma}: MAP {e_map} vs L1 {e_l1}"
+                );
+            }
+        }
+    }
+}
+
+/// A burst simulated by the operator itself (no model error) from a smooth scene.
+fn exact_burst(sigma: f64) -> (Image, Vec<Image>, Vec<Transform>, Operator) {
+    let lr = (40, 44);
+    let cfg = OperatorConfig {
+        scale: 2.0,
+        ..Default::default()
+    };
+    let t = common::motions(6, lr, 4);
+    let op = Operator::new(lr, &[lr; 6], &t, None, &cfg).unwrap();
+    let hr = imaging::blur::gaussian_blur(scene(op.hr_dim()).view(), 1.5).unwrap();
+    let mut rng = Rng::new(9);
+    let frames: Vec<Image> = op
+        .forward(hr.view())
+        .unwrap()
+        .into_iter()
+        .map(|f| f.mapv(|v| v + (sigma * rng.gauss()) as f32))
+        .collect();
+    (hr, frames, t, op)
+}
+
+#[test]
+fn the_solver_descends_monotonically_and_reports_its_parameters() {
+    let (_, frames, _, op) = exact_burst(3.0);
+    let w: Vec<Array2<f32>> = (0..6).map(|k| op.support(k).unwrap()).collect();
+    let sys = System::new(&op, &frames, &w).unwrap();
+    let x0 = bicubic(frames[0].view(), 2.0).unwrap();
+    for precondition in [true, false] {
+        for data in [DataTerm::Quadratic, DataTerm::default()] {
+            let cfg = MapConfig {
+                precondition,
+                data,
+                iterations: 25,
+                ..Default::default()
+            };
+            let (_, rep) = map(&sys, x0.view(), &cfg).unwrap();
+            // the majorise-minimise step never increases the objective
+            assert!(
+                rep.objective.windows(2).all(|p| p[1] <= p[0] * (1.0 + 1e-6)),
+                "{precondition} {data:?}: {:?}",
+                rep.objective
+            );
+            let m = rep.map.unwrap();
+            assert!((m.noise_sigma / 3.0 - 1.0).abs() < 0.2, "{m:?}");
+            assert!(m.btv_weight > 0.0 && m.tikhonov_weight > 0.0 && m.edge_epsilon > 0.0);
+            assert_eq!(m.huber_delta.is_some(), matches!(data, DataTerm::Huber { .. }));
+        }
+    }
+    // a known noise level is used as given; fixed weights as given
+    let cfg = MapConfig {
+        noise: NoiseLevel::Known(2.5),
+        weights: Weights::Fixed {
+            btv: 0.05,
+            tikhonov: 0.0,
+        },
+        iterations: 3,
+        ..Default::default()
+    };
+    let m = map(&sys, x0.view(), &cfg).unwrap().1.map.unwrap();
+    assert_eq!((m.noise_sigma, m.btv_weight, m.tikhonov_weight), (2.5, 0.05, 0.0));
+}
+
+#[test]
+fn automatic_weights_grow_with_the_noise() {
+    let weights = |sigma: f64| {
+        let (_, frames, t, _) = exact_burst(sigma);
+        let cfg = ReconstructionConfig {
+            operator: OperatorConfig {
+                scale: 2.0,
+                ..Default::default()
+            },
+            solver: Solver::recommended(),
+            ..Default::default()
+        };
+        reconstruct(&frames, &t, 0, &cfg).unwrap().solve.map.unwrap()
+    };
+    let (lo, hi) = (weights(1.0), weights(6.0));
+    // lambda ~ sigma^2 / b with b the pilot's scale, which grows a little with noise
+    let r = hi.btv_weight / lo.btv_weight;
+    assert!(r > 15.0 && r < 40.0, "{lo:?} {hi:?}");
+    // noise-free data still get a positive, tiny weight (the quantisation floor)
+    let zero = weights(0.0);
+    assert!(zero.noise_sigma >= MapConfig::default().min_sigma && zero.btv_weight < lo.btv_weight);
+}
+
+#[test]
+fn known_blur_fields_remove_the_model_error_of_a_single_psf() {
+    // frames blurred by a smoothly varying Gaussian (sigma 0.8..2 HR px) on the
+    // reference grid; a single mid PSF leaves a model error that the field removes
+    let lr = (36, 40);
+    let scale = 2.0;
+    let t = common::motions(6, lr, 12);
+    let cfg = OperatorConfig {
+        scale,
+        psf: Psf::None,
+        ..Default::default()
+    };
+    let mut truth_op = Operator::new(lr, &[lr; 6], &t, None, &cfg).unwrap();
+    let hr_dim = truth_op.hr_dim();
+    let field = Array2::from_shape_fn(hr_dim, |(y, x)| {
+        0.5 + 2.0 * (x + y) as f32 / (hr_dim.0 + hr_dim.1) as f32
+    });
+    for k in 0..6 {
+        truth_op.set_blur_field(k, Some(field.view())).unwrap();
+    }
+    let hr = scene(hr_dim);
+    let frames = truth_op.forward(hr.view()).unwrap();
+    let single = ReconstructionConfig {
+        operator: OperatorConfig {
+            scale,
+            psf: Psf::Gaussian { sigma: 1.5 },
+            ..Default::default()
+        },
+        solver: Solver::recommended(),
+        ..Default::default()
+    };
+    let with_field = ReconstructionConfig {
+        operator: cfg,
+        ..single
+    };
+    let fields = vec![Some(field.clone()); 6];
+    let inputs = FrameInputs {
+        blur_sigma: Some(&fields),
+        ..Default::default()
+    };
+    let a = reconstruct(&frames, &t, 0, &single).unwrap();
+    let b = reconstruct_with(&frames, &t, 0, &inputs, &with_field).unwrap();
+    let (ea, eb) = (rmse_inner(&a.image, &hr, 6), rmse_inner(&b.image, &hr, 6));
+    eprintln!("single PSF {ea:.3}, known blur field {eb:.3}");
+    assert!(eb < 0.85 * ea, "{eb} vs {ea}");
+    // a field per frame is required, of the HR grid's size
+    let short = vec![Some(field.clone()); 5];
+    let bad = FrameInputs {
+        blur_sigma: Some(&short),
+        ..Default::default()
+    };
+    assert!(matches!(
+        reconstruct_with(&frames, &t, 0, &bad, &with_field),
+        Err(Error::SizeMismatch { .. })
+    ));
+    let small = vec![Some(Array2::from_elem((5, 5), 1.0f32)); 6];
+    let bad = FrameInputs {
+        blur_sigma: Some(&small),
+        ..Default::default()
+    };
+    assert!(matches!(
+        reconstruct_with(&frames, &t, 0, &bad, &with_field),
+        Err(Error::SizeMismatch { .. })
+    ));
+}
+
+#[test]
+fn bad_parameters_and_input_return_typed_errors() {
+    let (_, frames, t, op) = exact_burst(2.0);
+    let w: Vec<Array2<f32>> = (0..6).map(|k| op.support(k).unwrap()).collect();
+    let sys = System::new(&op, &frames, &w).unwrap();
+    let x0 = bicubic(frames[0].view(), 2.0).unwrap();
+    let bad = [
+        MapConfig {
+            iterations: 0,
+            ..Default::default()
+        },
+        MapConfig {
+            edge: 0.0,
+            ..Default::default()
+        },
+        MapConfig {
+            decay: 1.5,
+            ..Default::default()
+        },
+        MapConfig {
+            window: 0,
+            ..Default::default()
+        },
+        MapConfig {
+            min_sigma: f64::NAN,
+            ..Default::default()
+        },
+        MapConfig {
+            noise: NoiseLevel::Known(-1.0),
+            ..Default::default()
+        },
+        MapConfig {
+            data: DataTerm::Huber { k: 0.0 },
+            ..Default::default()
+        },
+        MapConfig {
+            weights: Weights::Auto {
+                btv: 0.0,
+                smoothness: 0.01,
+            },
+            ..Default::default()
+        },
+        MapConfig {
+            weights: Weights::Fixed {
+                btv: 0.1,
+                tikhonov: f64::INFINITY,
+            },
+            ..Default::default()
+        },
+    ];
+    for cfg in bad {
+        assert!(
+            matches!(map(&sys, x0.view(), &cfg), Err(Error::InvalidParameter { .. })),
+            "{cfg:?}"
+        );
+    }
+    let small = Image::zeros((10, 10));
+    assert!(matches!(
+        map(&sys, small.view(), &MapConfig::default()),
+        Err(Error::SizeMismatch { .. })
+    ));
+    // all-zero data weights: nothing to reconstruct from
+    let zero: Vec<Array2<f32>> = w.iter().map(|w| w.mapv(|_| 0.0)).collect();
+    let sys0 = System::new(&op, &frames, &zero).unwrap();
+    assert!(map(&sys0, x0.view(), &MapConfig::default()).is_err());
+    // through reconstruct: the usual input errors
+    let cfg = ReconstructionConfig {
+        operator: OperatorConfig {
+            scale: 2.0,
+            ..Default::default()
+        },
+        solver: Solver::recommended(),
+        ..Default::default()
+    };
+    assert!(matches!(reconstruct(&[], &[], 0, &cfg), Err(Error::NoFrames)));
+    let mut nan = frames.clone();
+    nan[1][[2, 3]] = f32::NAN;
+    assert!(matches!(
+        reconstruct(&nan, &t, 0, &cfg),
+        Err(Error::NonFinite { index: 1, .. })
+    ));
+    // the thesis's solver stays the default
+    assert_eq!(Solver::default(), Solver::Robust(RobustConfig::default()));
+}
