@@ -170,14 +170,7 @@ pub fn sample(src: &ArrayView2<'_, f32>, x: f64, y: f64, interp: Interpolation, 
             if xi >= 1 && yi >= 1 && xi + 2 < w as isize && yi + 2 < h as isize {
                 let (xu, yu) = (xi as usize - 1, yi as usize - 1);
                 if let Some(data) = src.as_slice() {
-                    // standard layout: four contiguous taps per row
-                    for (j, wyj) in wy.iter().enumerate() {
-                        let start = (yu + j) * w + xu;
-                        if let Some(t) = data.get(start..start + 4) {
-                            acc += wyj * (wx[0] * t[0] + wx[1] * t[1] + wx[2] * t[2] + wx[3] * t[3]);
-                        }
-                    }
-                    return acc;
+                    return bicubic_interior(data, w, yu * w + xu, &wx, &wy);
                 }
                 for (j, wyj) in wy.iter().enumerate() {
                     let row = src.row(yu + j);
@@ -199,6 +192,23 @@ pub fn sample(src: &ArrayView2<'_, f32>, x: f64, y: f64, interp: Interpolation, 
             acc
         }
     }
+}
+
+/// The 4x4 Keys sum of a standard-layout source of width `w` whose top-left tap is
+/// `data[base]` (all taps inside): the column sums first (one 4-wide vector operation
+/// per source row), then their dot product with the x weights.
+#[inline(always)]
+fn bicubic_interior(data: &[f32], w: usize, base: usize, wx: &[f32; 4], wy: &[f32; 4]) -> f32 {
+    let mut col = [0.0f32; 4];
+    for (j, &wyj) in wy.iter().enumerate() {
+        let start = base + j * w;
+        if let Some(t) = data.get(start..start + 4) {
+            for (c, &v) in col.iter_mut().zip(t) {
+                *c += wyj * v;
+            }
+        }
+    }
+    (col[0] * wx[0] + col[1] * wx[1]) + (col[2] * wx[2] + col[3] * wx[3])
 }
 
 /// Output pixels whose weights [`bicubic_affine_row`] computes together.
@@ -280,19 +290,7 @@ fn bicubic_affine_row_body(
                 *o = sample(src, pos[l].0, pos[l].1, Interpolation::Bicubic, border);
                 continue;
             }
-            // the column sums first (one 4-wide vector operation per source row),
-            // then their dot product with the x weights
-            let mut col = [0.0f32; 4];
-            for (j, &wyj) in wy[l].iter().enumerate() {
-                let start = base[l] + j * w;
-                if let Some(t) = data.get(start..start + 4) {
-                    for (c, &v) in col.iter_mut().zip(t) {
-                        *c += wyj * v;
-                    }
-                }
-            }
-            let wxl = &wx[l];
-            *o = (col[0] * wxl[0] + col[1] * wxl[1]) + (col[2] * wxl[2] + col[3] * wxl[3]);
+            *o = bicubic_interior(data, w, base[l], &wx[l], &wy[l]);
         }
     }
 }

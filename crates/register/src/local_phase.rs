@@ -130,9 +130,9 @@ pub struct PhaseConfig {
     /// frequencies are unwrapped against the lower ones, so the capture range is about
     /// `±π / (2 ω_min)` pixels and the precision that of the highest frequency. The
     /// last stage, the only one below the coarsest level, has two frequencies: with
-    /// `sigma = 3` their bands (about `ω ± 1/σ`) already cover 0.3–1.4 rad/pixel, and
-    /// a third in between measured within 3 % of the same accuracy on the noise,
-    /// blur and illumination sets at 1.5x the cost.
+    /// `sigma = 3` their bands (about `ω ± 1/σ`) already cover 0.3–1.4 rad/pixel, so
+    /// a third in between adds little information for 1.5x the cost (compare
+    /// `docs/results/registration.md` before and after this default changed).
     pub stages: Vec<Vec<f64>>,
     /// Gabor envelope standard deviation along the filter frequency, pixels
     /// (default 3; the thesis uses 4–5).
@@ -218,10 +218,10 @@ pub struct PhaseConfig {
     pub truncate: f64,
     /// Local shifts are measured on every `sample_stride`-th pixel in x and y of
     /// levels larger than 128x128 (default 3). Neighbouring local shifts are
-    /// correlated over the filter envelope (`sigma`, `sigma_across`), so a sparser
-    /// grid loses little information: on the noise, blur and illumination sets, stride
-    /// 3 measured within 5 % of stride 2's accuracy (stride 4: 10 % worse on `combo`)
-    /// at about half the per-iteration cost.
+    /// correlated over the filter envelope (`sigma`, `sigma_across`), so a grid about
+    /// as fine as the envelope loses little information: stride 3 costs about half of
+    /// stride 2 per iteration, and `docs/results/registration.md` kept its accuracy
+    /// within a few percent when the default changed from 2.
     pub sample_stride: usize,
 }
 

@@ -138,6 +138,24 @@ impl NormalEquations {
 /// relative of the exact ones, large enough that the flush costs nothing.
 const BLOCK_ROWS: usize = 64;
 
+/// `ata += w a aᵀ`, `atb += w b a`: one row's share of the normal equations.
+#[inline(always)]
+fn outer_product_add(
+    ata: &mut [[f32; MAX_DOF]; MAX_DOF],
+    atb: &mut [f32; MAX_DOF],
+    a: &[f32; MAX_DOF],
+    b: f32,
+    w: f32,
+) {
+    for ((row, atb), &ai) in ata.iter_mut().zip(atb.iter_mut()).zip(a) {
+        let wai = w * ai;
+        *atb += wai * b;
+        for (d, &aj) in row.iter_mut().zip(a) {
+            *d += wai * aj;
+        }
+    }
+}
+
 /// Accumulates many rows `a · p = b` (f32, zero beyond the unknowns) into
 /// [`NormalEquations`], in blocks of [`BLOCK_ROWS`] summed in single precision: the
 /// fixed `MAX_DOF x MAX_DOF` outer product then lives in vector registers, several
@@ -194,13 +212,7 @@ impl BlockAccumulator {
         let (mut ata, mut atb) = (self.ata, self.atb);
         let (mut weight, mut btb) = (0.0f32, 0.0f32);
         for (a, b, w) in rows {
-            for ((row, atb), &ai) in ata.iter_mut().zip(atb.iter_mut()).zip(a) {
-                let wai = w * ai;
-                *atb += wai * b;
-                for (d, &aj) in row.iter_mut().zip(a) {
-                    *d += wai * aj;
-                }
-            }
+            outer_product_add(&mut ata, &mut atb, a, b, w);
             weight += w;
             btb += w * b * b;
             self.in_block += 1;
@@ -222,13 +234,7 @@ impl BlockAccumulator {
     /// must be zero.
     #[inline(always)]
     pub fn add(&mut self, a: &[f32; MAX_DOF], b: f32, w: f32) {
-        for ((row, atb), &ai) in self.ata.iter_mut().zip(self.atb.iter_mut()).zip(a) {
-            let wai = w * ai;
-            *atb += wai * b;
-            for (d, &aj) in row.iter_mut().zip(a) {
-                *d += wai * aj;
-            }
-        }
+        outer_product_add(&mut self.ata, &mut self.atb, a, b, w);
         self.weight += w as f64;
         self.btb += (w * b * b) as f64;
         self.in_block += 1;
