@@ -19,7 +19,8 @@
 //!   reconstruction, `srrecon::Solver::recommended()` (regularised MAP with weights
 //!   chosen automatically from the estimated noise level; nothing is tuned per set),
 //!   with the true transforms and after phase registration, and on set 2 also with
-//!   the known per-frame blur fields instead of a single PSF.
+//!   per-frame blur fields estimated from the frames (`srrecon::blur_field`) and with
+//!   the known blur fields, instead of a single PSF.
 //!
 //! `eps_re` leaves out a border of [`EVAL_MARGIN`] HR pixels (seen by fewer frames).
 //! On set 3 every frame, the reference included, is lit differently; only gain *ratios*
@@ -39,6 +40,7 @@ use imaging::resample::{Psf, resize};
 use imaging::scenes::{Scene, render};
 use imaging::warp::{Border, Interpolation, WarpOptions, warp};
 use serde::{Deserialize, Serialize};
+use srrecon::blur_field::BlurFieldConfig;
 use srrecon::operator::OperatorConfig;
 use srrecon::robust::RobustConfig;
 use srrecon::{FrameInputs, Pipeline, PipelineConfig, ReconstructionConfig, Solver, reconstruct_with};
@@ -257,7 +259,17 @@ const NOTES: &str = "## Where the error comes from (development measurements)\n\
   (8-bit quantisation, blur-before-warp); on set 2 the single mid-range PSF leaves 2.0–2.4 grey levels (0.33–0.41 \
   with the known blur fields, which is what the blur-field column gains); on set 3 the estimated gain fields \
   leave up to 1.2 grey levels on some frames (0.4 with the true gains) but the true gains did not change ε_re \
-  measurably. The best single PSF for set 2 is the mid-range one (1.5: 0.69x, 1.75: 0.64x at σ 1).\n\
+  measurably (σ 6: 0.837x with either). The best single PSF for set 2 is the mid-range one (1.5: 0.69x, 1.75: 0.64x \
+  at σ 1).\n\
+- **Which blur the data determine (set 2).** The blind estimate (`srrecon::blur_field`) recovers each frame's blur \
+  *relative to the other frames* (srrecon's test `relative_blur_between_frames_is_recovered` holds it to a third \
+  of the spread). \
+  The blur *common to all frames* at a location — the frames' mean blur, which varies over the image because each \
+  frame has its own random field — trades off exactly against the sharpness of the scene: with this PSF almost \
+  nothing aliases, so a sharper or softer scene explains the frames equally well, and the estimate keeps the \
+  given PSF for it. The \"known relative blur\" column is that ceiling (the true relative fields around the \
+  mid-range PSF); the gap from it to the \"known blur fields\" oracle is the unobservable common blur, and the \
+  σ-1 target lies inside that gap.\n\
 - **Weights.** Converged BTV alone (L1 or least-squares data), its weight swept on the set itself, never went \
   below 0.80x on set 3 at σ = 6 (0.78x with an added smoothness term); plain Tikhonov's best weights gave 0.60–0.83x. Stopping CG or NLCG early from the bicubic start is often \
   2–10 % better than the converged optimum (semi-convergence); the recommended solver runs to convergence \
@@ -276,8 +288,14 @@ struct Row {
     /// The recommended reconstruction (MAP) with true transforms: eps_re and the
     /// estimated noise sigma.
     ideal_map: (f64, f64),
+    /// MAP with true transforms and per-frame blur fields estimated from the frames
+    /// (`ReconstructionConfig::blur_field`; set 2).
+    ideal_map_estimated: Option<f64>,
     /// MAP with true transforms and the known per-frame blur fields (set 2).
     ideal_map_field: Option<f64>,
+    /// MAP with true transforms and the known fields' part that the data determine:
+    /// each frame's blur variance relative to the frames' mean, around the single PSF.
+    ideal_map_relative: Option<f64>,
     /// MAP after phase registration.
     phase_map: f64,
     /// (eps_ms, eps_re, frames dropped) for RANSAC, GD, phase.
@@ -386,6 +404,27 @@ fn blur_fields(
         .map(Some)
 }
 
+/// The part of the known blur fields that the frames determine: per pixel, each
+/// frame's variance minus the mean over frames, plus the single PSF's variance
+/// `sigma0²` (what `srrecon::blur_field` estimates, module docs there).
+fn relative_fields(fields: &[Option<Image>], sigma0: f64) -> Result<Vec<Option<Image>>, String> {
+    let vars: Vec<Image> = fields
+        .iter()
+        .map(|f| f.as_ref().map(|f| f.mapv(|s| s * s)))
+        .collect::<Option<_>>()
+        .ok_or("a frame without blur field")?;
+    let dim = vars.first().map(|v| v.dim()).ok_or("no blur fields")?;
+    if vars.iter().any(|v| v.dim() != dim) {
+        return Err("blur fields differ in size".into());
+    }
+    let mean = vars.iter().fold(Image::zeros(dim), |a, v| a + v) / vars.len() as f32;
+    let s0 = (sigma0 * sigma0) as f32;
+    Ok(vars
+        .iter()
+        .map(|v| Some((v - &mean).mapv(|d| (d + s0).max(0.0).sqrt())))
+        .collect())
+}
+
 fn run_level(root: &Path, level: &Level) -> Result<Row, String> {
     let mut truth = load_grey(root.join(&level.hr)).map_err(err("load hr"))?;
     let frames: Vec<Image> = level
@@ -429,7 +468,19 @@ fn run_level(root: &Path, level: &Level) -> Result<Row, String> {
         .solve
         .map
         .map_or(f64::NAN, |m| m.noise_sigma);
-    let ideal_map_field = match blur_fields(root, level, &truths)? {
+    let ideal_map_estimated = match level.varying_blur {
+        Some(_) => {
+            let cfg = ReconstructionConfig {
+                blur_field: Some(BlurFieldConfig::default()),
+                ..map_cfg
+            };
+            let rec = reconstruct_with(&frames, &truths, 0, &FrameInputs::default(), &cfg)
+                .map_err(err("SR ideal MAP estimated fields"))?;
+            Some(eps_re(&rec.image, &truth)?)
+        }
+        None => None,
+    };
+    let (ideal_map_field, ideal_map_relative) = match blur_fields(root, level, &truths)? {
         Some(fields) => {
             let cfg = ReconstructionConfig {
                 operator: OperatorConfig {
@@ -438,15 +489,25 @@ fn run_level(root: &Path, level: &Level) -> Result<Row, String> {
                 },
                 ..map_cfg
             };
-            let inputs = FrameInputs {
-                blur_sigma: Some(&fields),
-                ..Default::default()
+            let run = |fields: &[Option<Image>], what: &'static str| -> Result<f64, String> {
+                let inputs = FrameInputs {
+                    blur_sigma: Some(fields),
+                    ..Default::default()
+                };
+                let rec = reconstruct_with(&frames, &truths, 0, &inputs, &cfg).map_err(err(what))?;
+                eps_re(&rec.image, &truth)
             };
-            let rec =
-                reconstruct_with(&frames, &truths, 0, &inputs, &cfg).map_err(err("SR ideal MAP field"))?;
-            Some(eps_re(&rec.image, &truth)?)
+            let known = run(&fields, "SR ideal MAP field")?;
+            let relative = match map_cfg.operator.psf {
+                Psf::Gaussian { sigma } => Some(run(
+                    &relative_fields(&fields, sigma)?,
+                    "SR ideal MAP relative field",
+                )?),
+                _ => None,
+            };
+            (Some(known), relative)
         }
-        None => None,
+        None => (None, None),
     };
     let phase_reg = register::Config::new(register::Method::Phase, Model::Affine);
     let phase_map = Pipeline::new(PipelineConfig {
@@ -485,7 +546,9 @@ fn run_level(root: &Path, level: &Level) -> Result<Row, String> {
         bicubic: eps_re(&bic, &truth)?,
         ideal: eps_re(&ideal.image, &truth)?,
         ideal_map: (eps_re(&ideal_map.image, &truth)?, map_sigma),
+        ideal_map_estimated,
         ideal_map_field,
+        ideal_map_relative,
         phase_map: eps_re(&phase_map.image, &truth)?,
         methods,
     })
@@ -544,11 +607,11 @@ fn recommended_table(set: u32, rows: &[Row]) -> String {
         "| σ | σ̂ (estimated) | Bicubic ε_re | Ideal, L1 / bicubic | Ideal, recommended ε_re | recommended / bicubic |",
     );
     if field {
-        s += " Ideal, recommended + blur fields ε_re | + blur fields / bicubic |";
+        s += " Ideal, recommended + estimated blur fields ε_re | + estimated fields / bicubic | Ideal, recommended + known relative blur ε_re | + known relative / bicubic | Ideal, recommended + known blur fields ε_re | + known fields / bicubic |";
     }
     s += " Phase, recommended ε_re | phase recommended / bicubic |\n|---|---|---|---|---|---|";
     if field {
-        s += "---|---|";
+        s += "---|---|---|---|---|---|";
     }
     s += "---|---|\n";
     for r in rows {
@@ -564,11 +627,16 @@ fn recommended_table(set: u32, rows: &[Row]) -> String {
             ratio,
             target_note(ratio, t)
         );
-        if let Some(f) = r.ideal_map_field {
-            let fr = f / r.bicubic;
-            s += &format!(" {f:.3} | {fr:.3}{} |", target_note(fr, t));
-        } else if field {
-            s += " – | – |";
+        if field {
+            for v in [r.ideal_map_estimated, r.ideal_map_relative, r.ideal_map_field] {
+                match v {
+                    Some(f) => {
+                        let fr = f / r.bicubic;
+                        s += &format!(" {f:.3} | {fr:.3}{} |", target_note(fr, t));
+                    }
+                    None => s += " – | – |",
+                }
+            }
         }
         s += &format!(" {:.3} | {:.3} |\n", r.phase_map, r.phase_map / r.bicubic);
     }
@@ -598,6 +666,18 @@ fn figures(set: u32, rows: &[Row]) -> Vec<Figure> {
             key: key("phase_recommended_over_bicubic"),
             value: r.phase_map / r.bicubic,
         });
+        if let Some(f) = r.ideal_map_estimated {
+            out.push(Figure {
+                key: key("ideal_recommended_estimated_blur_over_bicubic"),
+                value: f / r.bicubic,
+            });
+        }
+        if let Some(f) = r.ideal_map_relative {
+            out.push(Figure {
+                key: key("ideal_recommended_relative_blur_over_bicubic"),
+                value: f / r.bicubic,
+            });
+        }
         if let Some(f) = r.ideal_map_field {
             out.push(Figure {
                 key: key("ideal_recommended_blur_field_over_bicubic"),
@@ -628,8 +708,10 @@ pub fn tables(gen_dir: &Path, out_md: &Path) -> Result<(String, Vec<Figure>), St
          (`srrecon::map`: Huber data term, BTV + smoothness prior, weights chosen by empirical Bayes from the noise level σ̂ that \
          `srrecon::noise` estimates from the frames, preconditioned nonlinear CG to convergence). Its constants were calibrated once on \
          other scenes and set-ups, not on these sets. Targets (issue 5, true transforms, sets 2 and 3): ratio ≤ 0.6 at σ 1 and ≤ 0.7 at σ 6. \
-         Set 2 also shows the recommended reconstruction given the known per-frame blur fields instead of a single PSF \
-         (`srrecon::FrameInputs::blur_sigma`).\n\n",
+         Set 2 also shows the recommended reconstruction with per-frame blur fields estimated from the frames \
+         (`ReconstructionConfig::blur_field`, `srrecon::blur_field`: each frame's blur relative to the others, around the mid-range PSF) \
+         and, as oracles, given the known fields' relative part (each frame's blur variance minus the frames' mean, around the mid-range PSF: \
+         the best the estimator can find) and the known blur fields themselves (`srrecon::FrameInputs::blur_sigma`).\n\n",
         manifest.levels.first().map_or("?", |l| l.scene.as_str()),
         HR_DIM.1,
         HR_DIM.0

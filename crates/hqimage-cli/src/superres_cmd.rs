@@ -8,7 +8,9 @@
 //! smoothness prior with weights chosen automatically from the noise level estimated
 //! from the frames, or given with `--noise SIGMA`), solved to convergence; `--solver l1`
 //! is the thesis's unregularised robust L1 reconstruction after Farsiu et al. (its
-//! Table 3.3 setting), which amplifies noise on noisy bursts.
+//! Table 3.3 setting), which amplifies noise on noisy bursts. The imaging model's PSF
+//! is a Gaussian of `--psf SIGMA` HR pixels (default 1); `--blur-field` estimates how
+//! each frame's blur varies around it over the image (`srrecon::blur_field`).
 //!
 //! Colour: by default the luma (BT.601 Y) is reconstructed with the multi-frame method
 //! and the chroma (Cb, Cr) of the reference frame is up-scaled bicubically, since the
@@ -24,7 +26,9 @@ use imaging::warp::Interpolation;
 use imaging::{ColorImage, Image, Model};
 use ndarray::{Array3, Axis};
 use register::Method;
+use srrecon::blur_field::BlurFieldConfig;
 use srrecon::map::{MapConfig, NoiseLevel};
+use srrecon::psf::Psf;
 use srrecon::{Pipeline, PipelineConfig, PipelineOutput, Solver};
 
 use crate::error::{CliError, CliResult};
@@ -80,6 +84,13 @@ pub struct SuperresArgs {
     /// solver; default: estimated from the frames.
     #[arg(long, value_name = "SIGMA")]
     pub noise: Option<f64>,
+    /// Gaussian PSF of the imaging model: standard deviation in output (HR) pixels.
+    #[arg(long = "psf", value_name = "SIGMA", default_value_t = 1.0)]
+    pub psf_sigma: f64,
+    /// Estimate a smoothly varying blur per frame around the PSF (frames blurred
+    /// differently: focus breathing, lens softness towards the corners).
+    #[arg(long)]
+    pub blur_field: bool,
     /// Channels of a colour burst to reconstruct with the multi-frame method.
     #[arg(long, value_enum, default_value = "luma")]
     pub channels: Channels,
@@ -171,6 +182,12 @@ pub fn run(args: &SuperresArgs) -> CliResult<()> {
             return Err(CliError::Usage("--noise applies to --solver map only".into()));
         }
     }
+    if !(args.psf_sigma.is_finite() && args.psf_sigma > 0.0) {
+        return Err(CliError::Usage(format!(
+            "--psf {} must be finite and > 0",
+            args.psf_sigma
+        )));
+    }
     let inputs: Vec<&Path> = args.frames.iter().map(PathBuf::as_path).collect();
     check_output(&args.out, &inputs, args.force)?;
     let colour: Vec<ColorImage> = args
@@ -193,6 +210,10 @@ pub fn run(args: &SuperresArgs) -> CliResult<()> {
     };
     cfg.registration = register::Config::new(args.method, args.model);
     cfg.reconstruction.operator.scale = args.scale;
+    cfg.reconstruction.operator.psf = Psf::Gaussian {
+        sigma: args.psf_sigma,
+    };
+    cfg.reconstruction.blur_field = args.blur_field.then(BlurFieldConfig::default);
     cfg.reconstruction.solver = match args.solver {
         SolverChoice::L1 => Solver::default(),
         SolverChoice::Map => {
@@ -271,6 +292,7 @@ pub fn run(args: &SuperresArgs) -> CliResult<()> {
                     "weight": f.report.weight,
                     "dropped": f.report.dropped,
                     "reason": f.report.reason,
+                    "blur_sigma_range": f.report.blur_sigma_range.map(|(lo, hi)| [lo, hi]),
                 })
             })
             .collect();

@@ -80,7 +80,11 @@ fn superres_thesis_l1_and_known_noise() {
     let d = scratch("solvers");
     let (frames, t, hr) = burst(&d);
     let inner = ndarray::s![6..74, 6..90];
-    for extra in [&["--solver", "l1"][..], &["--noise", "2"][..]] {
+    for extra in [
+        &["--solver", "l1"][..],
+        &["--noise", "2"][..],
+        &["--psf", "0.8", "--blur-field"][..],
+    ] {
         let out = d.join("hr.png");
         let o = bin()
             .arg("superres")
@@ -96,6 +100,12 @@ fn superres_thesis_l1_and_known_noise() {
         let v: serde_json::Value = serde_json::from_slice(&o.stdout).expect("one JSON object");
         if extra[0] == "--noise" {
             assert_eq!(v["regularization"]["noise_sigma"], 2.0);
+        } else if extra[0] == "--psf" {
+            for f in v["frames"].as_array().unwrap() {
+                let r = f["blur_sigma_range"].as_array().expect("blur range per frame");
+                let (lo, hi) = (r[0].as_f64().unwrap(), r[1].as_f64().unwrap());
+                assert!(0.4 <= lo && lo <= hi && hi <= 1.3, "blur range {lo}..{hi}");
+            }
         } else {
             assert_eq!(v["solver"], "l1");
             assert!(v["regularization"].is_null());
@@ -131,6 +141,8 @@ fn superres_bad_usage_exits_2() {
     assert_eq!(run(&["--scale", "2", "--noise", "-1"]), Some(2));
     assert_eq!(run(&["--scale", "2", "--solver", "l1", "--noise", "1"]), Some(2));
     assert_eq!(run(&["--scale", "2", "--solver", "magic"]), Some(2));
+    assert_eq!(run(&["--scale", "2", "--psf", "0"]), Some(2));
+    assert_eq!(run(&["--scale", "2", "--psf", "nan"]), Some(2));
     let bad = d.join("bad.json");
     std::fs::write(&bad, r#"{"matrices": [[[1,0,0],[0,1,0],[0,0,1]]]}"#).unwrap();
     assert_eq!(

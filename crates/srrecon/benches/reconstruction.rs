@@ -1,12 +1,14 @@
 //! Speed of multi-frame reconstruction (issue targets: 8 frames of 128x96 at x2.2 in
 //! <= 0.3 s; 8 frames of 512x512 at x2 in <= 5 s, registration included), for the
 //! thesis's default (unregularised robust L1) and for the recommended regularised
-//! reconstruction (`Solver::recommended()`, the CLI's default).
+//! reconstruction (`Solver::recommended()`, the CLI's default), and the recommended
+//! reconstruction with blind per-frame blur fields (`ReconstructionConfig::blur_field`).
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use imaging::forward::ForwardModel;
 use imaging::resample::Psf;
 use imaging::scenes::{Scene, render};
+use srrecon::blur_field::BlurFieldConfig;
 use srrecon::operator::OperatorConfig;
 use srrecon::{Pipeline, PipelineConfig, ReconstructionConfig, Solver, reconstruct};
 
@@ -72,6 +74,21 @@ fn bench(c: &mut Criterion) {
         }
         g.finish();
     }
+
+    // the recommended reconstruction with blur fields estimated per frame
+    let mut g = c.benchmark_group("reconstruct_true_transforms_blur_field");
+    g.sample_size(10);
+    for (name, lr, scale) in CASES {
+        let (frames, transforms) = burst(lr, scale);
+        let cfg = ReconstructionConfig {
+            blur_field: Some(BlurFieldConfig::default()),
+            ..config(scale, Solver::recommended())
+        };
+        g.bench_function(name, |b| {
+            b.iter(|| reconstruct(&frames, &transforms, 0, &cfg).unwrap())
+        });
+    }
+    g.finish();
 }
 
 criterion_group!(benches, bench);

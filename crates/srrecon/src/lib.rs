@@ -37,8 +37,11 @@
 //!   blur fields) and 0.59–0.84x on set 3, against 0.66–0.76x, 0.74–0.78x and
 //!   0.80–0.86x for the unregularised default (`docs/results/superres.md`).
 //! - Optional per-frame spatially varying blur ([`psf::VaryingBlur`],
-//!   [`operator::Operator::set_blur_field`], [`FrameInputs::blur_sigma`]) when the
-//!   blur field is known.
+//!   [`operator::Operator::set_blur_field`]; one blur stack shared by the burst),
+//!   either known ([`FrameInputs::blur_sigma`]) or estimated blindly from the frames
+//!   ([`blur_field`], [`ReconstructionConfig::blur_field`]: each frame's blur relative
+//!   to the others around the given Gaussian PSF; on set 2 it takes the recommended
+//!   reconstruction from 0.64x to 0.61x bicubic at σ 1).
 //! - [`reconstruct()`] / [`reconstruct_with`]: the whole reconstruction from known transforms, with per-frame
 //!   illumination compensation and down-weighting / dropping of frames the model does
 //!   not explain, reported per frame; [`Pipeline`] adds registration by a `register`
@@ -85,6 +88,7 @@
 #![warn(missing_docs)]
 
 pub mod baseline;
+pub mod blur_field;
 mod descent;
 pub mod error;
 pub mod frames;

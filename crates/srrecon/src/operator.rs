@@ -41,7 +41,9 @@ use rayon::prelude::*;
 use crate::error::{Error, Result};
 use crate::frames::{check_image, hr_dim};
 use crate::interpolation::{Taps, gather, scatter};
-use crate::psf::{Kernel, Psf, VaryingBlur, blur, blur_adjoint};
+use crate::psf::{
+    Kernel, Psf, VaryingBlur, adjoint_levels, blur, blur_adjoint, blur_ladder, ladder_kernels, sigma_range,
+};
 
 /// The support margin never exceeds this fraction of the HR grid side, so tiny grids
 /// keep some support.
@@ -94,8 +96,12 @@ struct FrameGeometry {
     lr_to_hr: Transform,
     dim: (usize, usize),
     gain: Option<Image>,
-    /// Optional spatially varying blur applied before the PSF (reference HR grid).
+    /// Optional spatially varying blur applied before the PSF (reference HR grid), on
+    /// the operator's shared stack of levels.
     blur: Option<VaryingBlur>,
+    /// The sigma field behind `blur` and its range (kept to rebuild `blur` when the
+    /// stack changes).
+    blur_sigma: Option<(Image, (f64, f64))>,
 }
 
 /// The stacked operator `[H_1; ...; H_n]` for a burst of frames.
@@ -107,6 +113,11 @@ pub struct Operator {
     interpolation: Interpolation,
     blur_level_ratio: f64,
     frames: Vec<FrameGeometry>,
+    /// The blur stack shared by all frames' varying blurs (empty without any), so a
+    /// forward pass blurs `x` once per level, not once per level and frame.
+    ladder: Vec<Kernel>,
+    /// The sigmas of `ladder` (HR pixels).
+    ladder_sigmas: Vec<f64>,
 }
 
 impl Operator {
@@ -177,6 +188,7 @@ impl Operator {
                 dim,
                 gain,
                 blur: None,
+                blur_sigma: None,
             });
         }
         if !(config.blur_level_ratio.is_finite() && config.blur_level_ratio > 1.0) {
@@ -193,6 +205,8 @@ impl Operator {
             interpolation: config.interpolation,
             blur_level_ratio: config.blur_level_ratio,
             frames,
+            ladder: Vec::new(),
+            ladder_sigmas: Vec::new(),
         })
     }
 
@@ -273,13 +287,14 @@ impl Operator {
     /// Costs one blur per stack level and frame in every forward and adjoint pass.
     pub fn set_blur_field(&mut self, k: usize, sigma: Option<ArrayView2<'_, f32>>) -> Result<()> {
         let hr = self.hr_dim;
-        let ratio = self.blur_level_ratio;
-        let f = self.frames.get_mut(k).ok_or(Error::InvalidParameter {
-            name: "frame index",
-            value: k as f64,
-            reason: "out of range",
-        })?;
-        f.blur = match sigma {
+        if k >= self.frames.len() {
+            return Err(Error::InvalidParameter {
+                name: "frame index",
+                value: k as f64,
+                reason: "out of range",
+            });
+        }
+        let field = match sigma {
             Some(s) => {
                 if s.dim() != hr {
                     return Err(Error::SizeMismatch {
@@ -288,10 +303,59 @@ impl Operator {
                         got: s.dim(),
                     });
                 }
-                Some(VaryingBlur::new(s, ratio)?)
+                Some((s.to_owned(), sigma_range(s)?))
             }
             None => None,
         };
+        let previous = std::mem::replace(&mut self.frames[k].blur_sigma, field);
+        if let Err(e) = self.rebuild_blur_stack(k) {
+            self.frames[k].blur_sigma = previous;
+            self.rebuild_blur_stack(k)?;
+            return Err(e);
+        }
+        Ok(())
+    }
+
+    /// Rebuilds the shared blur stack over the range of all frames' fields, and the
+    /// mixture of frame `changed` on it (every frame's when the stack changed).
+    fn rebuild_blur_stack(&mut self, changed: usize) -> Result<()> {
+        let (mut lo, mut hi, mut any) = (f64::INFINITY, 0.0f64, false);
+        for f in &self.frames {
+            if let Some((_, (a, b))) = f.blur_sigma {
+                lo = lo.min(a);
+                hi = hi.max(b);
+                any = true;
+            }
+        }
+        if !any {
+            self.ladder.clear();
+            self.ladder_sigmas.clear();
+            self.frames.iter_mut().for_each(|f| f.blur = None);
+            return Ok(());
+        }
+        let sigmas = blur_ladder(lo, hi, self.blur_level_ratio)?;
+        let same = sigmas == self.ladder_sigmas;
+        let rebuilt = self
+            .frames
+            .iter()
+            .enumerate()
+            .filter(|&(k, _)| !same || k == changed)
+            .map(|(k, f)| {
+                let b = f
+                    .blur_sigma
+                    .as_ref()
+                    .map(|(s, _)| VaryingBlur::on_ladder(s.view(), &sigmas))
+                    .transpose()?;
+                Ok((k, b))
+            })
+            .collect::<Result<Vec<_>>>()?;
+        if !same {
+            self.ladder = ladder_kernels(&sigmas)?;
+            self.ladder_sigmas = sigmas;
+        }
+        for (k, b) in rebuilt {
+            self.frames[k].blur = b;
+        }
         Ok(())
     }
 
@@ -397,15 +461,32 @@ impl Operator {
     }
 
     pub(crate) fn forward_unchecked(&self, x: ArrayView2<'_, f32>) -> Vec<Image> {
-        let z = blur(x, &self.kernel);
+        let plain = self.frames.iter().any(|f| f.blur.is_none());
+        let z = if plain {
+            blur(x, &self.kernel)
+        } else {
+            Image::zeros((0, 0))
+        };
         let zs = row_major(&z);
+        let levels: Vec<Image> = if self.ladder.is_empty() {
+            Vec::new()
+        } else {
+            self.ladder.par_iter().map(|k| blur(x, k)).collect()
+        };
+        let n = self.hr_dim.0 * self.hr_dim.1;
         self.frames
             .par_iter()
             .map(|f| match &f.blur {
                 None => self.sample_frame(f, &zs),
                 Some(v) => {
-                    let zk = blur(v.apply(x).view(), &self.kernel);
-                    self.sample_frame(f, &row_major(&zk))
+                    let mut mixed = vec![0.0f32; n];
+                    v.mix(&levels, &mut mixed);
+                    if self.kernel.is_identity() {
+                        self.sample_frame(f, &mixed)
+                    } else {
+                        let zk = blur(as_image(self.hr_dim, mixed).view(), &self.kernel);
+                        self.sample_frame(f, &row_major(&zk))
+                    }
                 }
             })
             .collect()
@@ -451,18 +532,32 @@ impl Operator {
         let plain: Vec<usize> = (0..self.frames.len())
             .filter(|&k| self.frames[k].blur.is_none())
             .collect();
-        let mut out = blur_adjoint(
-            as_image(self.hr_dim, self.scatter_frames(residuals, &plain)).view(),
-            &self.kernel,
-        );
-        for (k, f) in self.frames.iter().enumerate() {
-            if let Some(v) = &f.blur {
-                let acc = as_image(self.hr_dim, self.scatter_frames(residuals, &[k]));
-                let back = v.adjoint(blur_adjoint(acc.view(), &self.kernel).view());
-                ndarray::Zip::from(&mut out)
-                    .and(&back)
-                    .par_for_each(|o, b| *o += b);
+        let mut out = if plain.is_empty() {
+            Image::zeros(self.hr_dim)
+        } else {
+            blur_adjoint(
+                as_image(self.hr_dim, self.scatter_frames(residuals, &plain)).view(),
+                &self.kernel,
+            )
+        };
+        if !self.ladder.is_empty() {
+            let n = self.hr_dim.0 * self.hr_dim.1;
+            let mut accs = vec![vec![0.0f32; n]; self.ladder.len()];
+            for (k, f) in self.frames.iter().enumerate() {
+                if let Some(v) = &f.blur {
+                    let acc = self.scatter_frames(residuals, &[k]);
+                    if self.kernel.is_identity() {
+                        v.split_add(&acc, &mut accs);
+                    } else {
+                        let back = blur_adjoint(as_image(self.hr_dim, acc).view(), &self.kernel);
+                        v.split_add(&row_major(&back), &mut accs);
+                    }
+                }
             }
+            let back = adjoint_levels(self.hr_dim, &accs, &self.ladder);
+            ndarray::Zip::from(&mut out)
+                .and(&back)
+                .par_for_each(|o, b| *o += b);
         }
         out
     }

@@ -127,10 +127,77 @@ fn rows(src: ArrayView2<'_, f32>, k: &Kernel, line: fn(&[f32], &mut [f32], &Kern
     out
 }
 
-/// Applies `line` along every column, via a transposed copy so lines are contiguous.
-fn columns(src: ArrayView2<'_, f32>, k: &Kernel, line: fn(&[f32], &mut [f32], &Kernel)) -> Image {
-    let t = rows(src.t(), k, line);
-    t.t().as_standard_layout().into_owned()
+/// The column pass of [`blur`] on row-major data, without transposing: output row
+/// `y` is `Σ_t k[t] src[clamp(y + t - r)]`, whole rows at a time (vectorised along
+/// the row), in parallel over output rows.
+fn columns_forward(src: &Image, k: &Kernel) -> Image {
+    let (h, w) = src.dim();
+    let mut out = Array2::zeros((h, w));
+    let Some(s) = src.as_slice() else {
+        return out;
+    };
+    let r = k.radius as isize;
+    let last = h as isize - 1;
+    out.axis_iter_mut(Axis(0))
+        .into_par_iter()
+        .enumerate()
+        .for_each(|(y, mut o)| {
+            let Some(o) = o.as_slice_mut() else {
+                return;
+            };
+            for (t, &wt) in k.taps.iter().enumerate() {
+                let j = (y as isize + t as isize - r).clamp(0, last) as usize;
+                let row = &s[j * w..(j + 1) * w];
+                o.iter_mut().zip(row).for_each(|(o, &v)| *o += wt * v);
+            }
+        });
+    out
+}
+
+/// Columns per work item of [`columns_adjoint`] (a band of whole rows' worth of
+/// cache lines).
+const ADJOINT_BAND: usize = 256;
+
+/// The exact transpose of [`columns_forward`]: `dst[clamp(y + t - r)] += k[t] src[y]`
+/// row by row, in parallel over bands of columns (each band's scatter is private).
+fn columns_adjoint(src: ArrayView2<'_, f32>, k: &Kernel) -> Image {
+    let (h, w) = src.dim();
+    let src = src.as_standard_layout();
+    let mut out = vec![0.0f32; h * w];
+    let Some(s) = src.as_slice() else {
+        return Array2::zeros((h, w));
+    };
+    let r = k.radius as isize;
+    let last = h as isize - 1;
+    let bands: Vec<(usize, usize)> = (0..w)
+        .step_by(ADJOINT_BAND)
+        .map(|c| (c, (c + ADJOINT_BAND).min(w)))
+        .collect();
+    let cols: Vec<Vec<f32>> = bands
+        .par_iter()
+        .map(|&(c0, c1)| {
+            let bw = c1 - c0;
+            let mut acc = vec![0.0f32; h * bw];
+            for y in 0..h {
+                let row = &s[y * w + c0..y * w + c1];
+                for (t, &wt) in k.taps.iter().enumerate() {
+                    let j = (y as isize + t as isize - r).clamp(0, last) as usize;
+                    acc[j * bw..(j + 1) * bw]
+                        .iter_mut()
+                        .zip(row)
+                        .for_each(|(a, &v)| *a += wt * v);
+                }
+            }
+            acc
+        })
+        .collect();
+    for (&(c0, c1), acc) in bands.iter().zip(&cols) {
+        let bw = c1 - c0;
+        for y in 0..h {
+            out[y * w + c0..y * w + c1].copy_from_slice(&acc[y * bw..(y + 1) * bw]);
+        }
+    }
+    Array2::from_shape_vec((h, w), out).unwrap_or_else(|_| Array2::zeros((h, w)))
 }
 
 /// `B x`: the separable blur of a high-resolution image (rows, then columns).
@@ -139,7 +206,7 @@ pub fn blur(x: ArrayView2<'_, f32>, k: &Kernel) -> Image {
         return x.to_owned();
     }
     let h = rows(x, k, line_forward);
-    columns(h.view(), k, line_forward)
+    columns_forward(&h, k)
 }
 
 /// `B^T y`: the exact adjoint of [`blur`] (columns, then rows, each transposed).
@@ -147,7 +214,7 @@ pub fn blur_adjoint(y: ArrayView2<'_, f32>, k: &Kernel) -> Image {
     if k.is_identity() {
         return y.to_owned();
     }
-    let v = columns(y, k, line_adjoint);
+    let v = columns_adjoint(y, k);
     rows(v.view(), k, line_adjoint)
 }
 
@@ -166,6 +233,8 @@ pub fn blur_adjoint(y: ArrayView2<'_, f32>, k: &Kernel) -> Image {
 #[derive(Debug, Clone)]
 pub struct VaryingBlur {
     levels: Vec<Kernel>,
+    /// The levels' sigmas, ascending (HR pixels).
+    sigmas: Vec<f64>,
     /// Per pixel (row-major): the lower level `i` of its bin.
     bin: Vec<u32>,
     /// Per pixel: the weight `t` of level `i + 1`.
@@ -173,55 +242,99 @@ pub struct VaryingBlur {
     dim: (usize, usize),
 }
 
+/// The range `(min, max)` of a blur sigma field, checked (non-empty, finite, >= 0).
+pub(crate) fn sigma_range(sigma: ArrayView2<'_, f32>) -> Result<(f64, f64)> {
+    crate::frames::check_image(sigma, "blur sigma field", 0)?;
+    let (mut lo, mut hi) = (f64::INFINITY, 0.0f64);
+    for &v in sigma.iter() {
+        if v < 0.0 {
+            return Err(Error::InvalidParameter {
+                name: "blur sigma",
+                value: v as f64,
+                reason: "must be >= 0",
+            });
+        }
+        lo = lo.min(v as f64);
+        hi = hi.max(v as f64);
+    }
+    Ok((lo, hi))
+}
+
+/// The stack levels for sigmas in `[lo, hi]` (HR pixels, `0 <= lo <= hi`): `lo`, then
+/// geometric steps of at most `level_ratio` (> 1) up to `hi` (from a small positive
+/// start when `lo` = 0); at least two levels.
+pub fn blur_ladder(lo: f64, hi: f64, level_ratio: f64) -> Result<Vec<f64>> {
+    if !(level_ratio.is_finite() && level_ratio > 1.0) {
+        return Err(Error::InvalidParameter {
+            name: "blur level ratio",
+            value: level_ratio,
+            reason: "must be finite and > 1",
+        });
+    }
+    if !(lo.is_finite() && hi.is_finite() && 0.0 <= lo && lo <= hi) {
+        return Err(Error::InvalidParameter {
+            name: "blur sigma range",
+            value: lo,
+            reason: "must satisfy 0 <= min <= max, finite",
+        });
+    }
+    let mut sig = vec![lo];
+    let mut s = lo.max(MIN_LEVEL_SIGMA);
+    if lo < MIN_LEVEL_SIGMA && hi > lo {
+        sig.push(s.min(hi));
+    }
+    while s < hi {
+        s = (s * level_ratio).min(hi);
+        sig.push(s);
+    }
+    sig.dedup();
+    if sig.len() == 1 {
+        sig.push(sig[0]);
+    }
+    Ok(sig)
+}
+
+/// The kernels of the stack levels `sigmas`.
+pub(crate) fn ladder_kernels(sigmas: &[f64]) -> Result<Vec<Kernel>> {
+    sigmas
+        .iter()
+        .map(|&s| {
+            if s > 0.0 {
+                Kernel::new(&Psf::Gaussian { sigma: s })
+            } else {
+                Kernel::new(&Psf::None)
+            }
+        })
+        .collect()
+}
+
 impl VaryingBlur {
     /// The blur with per-pixel standard deviations `sigma` (HR pixels, finite, >= 0);
     /// consecutive stack levels differ by at most the factor `level_ratio` (> 1) in
     /// sigma. Errors on an empty or non-finite field, negative sigmas or a bad ratio.
     pub fn new(sigma: ArrayView2<'_, f32>, level_ratio: f64) -> Result<VaryingBlur> {
-        crate::frames::check_image(sigma, "blur sigma field", 0)?;
-        if !(level_ratio.is_finite() && level_ratio > 1.0) {
+        let (lo, hi) = sigma_range(sigma)?;
+        Self::on_ladder(sigma, &blur_ladder(lo, hi, level_ratio)?)
+    }
+
+    /// The blur with per-pixel standard deviations `sigma` mixed from the given stack
+    /// levels `ladder` (ascending sigmas, HR pixels, at least two, covering the
+    /// field's range; e.g. one [`blur_ladder`] shared by the frames of a burst).
+    pub fn on_ladder(sigma: ArrayView2<'_, f32>, ladder: &[f64]) -> Result<VaryingBlur> {
+        let (lo, hi) = sigma_range(sigma)?;
+        let covered = ladder.len() >= 2
+            && ladder.windows(2).all(|w| w[0] <= w[1])
+            && ladder[0] <= lo + 1e-9
+            && ladder[ladder.len() - 1] >= hi - 1e-9;
+        if !covered {
             return Err(Error::InvalidParameter {
-                name: "blur level ratio",
-                value: level_ratio,
-                reason: "must be finite and > 1",
+                name: "blur ladder",
+                value: ladder.len() as f64,
+                reason: "needs >= 2 ascending levels covering the field's range",
             });
         }
-        let (mut lo, mut hi) = (f64::INFINITY, 0.0f64);
-        for &v in sigma.iter() {
-            if v < 0.0 {
-                return Err(Error::InvalidParameter {
-                    name: "blur sigma",
-                    value: v as f64,
-                    reason: "must be >= 0",
-                });
-            }
-            lo = lo.min(v as f64);
-            hi = hi.max(v as f64);
-        }
-        // levels: lo, then geometric steps (from a small positive start when lo = 0)
-        let mut sig = vec![lo];
-        let mut s = lo.max(MIN_LEVEL_SIGMA);
-        if lo < MIN_LEVEL_SIGMA && hi > lo {
-            sig.push(s.min(hi));
-        }
-        while s < hi {
-            s = (s * level_ratio).min(hi);
-            sig.push(s);
-        }
-        sig.dedup();
-        if sig.len() == 1 {
-            sig.push(sig[0]);
-        }
-        let levels = sig
-            .iter()
-            .map(|&s| {
-                if s > 0.0 {
-                    Kernel::new(&Psf::Gaussian { sigma: s })
-                } else {
-                    Kernel::new(&Psf::None)
-                }
-            })
-            .collect::<Result<Vec<_>>>()?;
+        let sig = ladder.to_vec();
+        let levels = ladder_kernels(&sig)?;
         let last_bin = sig.len() - 2;
         let (bin, upper): (Vec<u32>, Vec<f32>) = sigma
             .iter()
@@ -239,6 +352,7 @@ impl VaryingBlur {
             .unzip();
         Ok(VaryingBlur {
             levels,
+            sigmas: sig,
             bin,
             upper,
             dim: sigma.dim(),
@@ -277,24 +391,38 @@ impl VaryingBlur {
         self.levels.len()
     }
 
-    /// The mixing weight of level `i` at every pixel.
-    fn weights(&self, i: usize) -> Image {
-        let w: Vec<f32> = self
-            .bin
-            .iter()
-            .zip(&self.upper)
-            .map(|(&b, &t)| {
-                let b = b as usize;
-                if b == i {
-                    1.0 - t
-                } else if b + 1 == i {
-                    t
-                } else {
-                    0.0
-                }
-            })
-            .collect();
-        Array2::from_shape_vec(self.dim, w).unwrap_or_else(|_| Image::zeros(self.dim))
+    /// The stack levels' sigmas (HR pixels, ascending).
+    pub fn level_sigmas(&self) -> &[f64] {
+        &self.sigmas
+    }
+
+    /// `Σ_i c_i ⊙ L_i`: the per-pixel mixture of the blurred images `levels` (one
+    /// per stack level, each of the field's size), written to `out`.
+    pub(crate) fn mix(&self, levels: &[Image], out: &mut [f32]) {
+        let n = out.len().min(self.bin.len());
+        let slices: Vec<&[f32]> = levels.iter().filter_map(|l| l.as_slice()).collect();
+        if slices.len() != self.levels.len() || slices.iter().any(|s| s.len() < n) {
+            return;
+        }
+        for (p, o) in out.iter_mut().enumerate().take(n) {
+            let b = self.bin[p] as usize;
+            let t = self.upper[p];
+            *o = (1.0 - t) * slices[b][p] + t * slices[b + 1][p];
+        }
+    }
+
+    /// `acc_i += c_i ⊙ r` for every stack level `i` (the transpose of [`Self::mix`]).
+    pub(crate) fn split_add(&self, r: &[f32], accs: &mut [Vec<f32>]) {
+        let n = r.len().min(self.bin.len());
+        if accs.len() != self.levels.len() || accs.iter().any(|a| a.len() < n) {
+            return;
+        }
+        for (p, &v) in r.iter().enumerate().take(n) {
+            let b = self.bin[p] as usize;
+            let t = self.upper[p];
+            accs[b][p] += (1.0 - t) * v;
+            accs[b + 1][p] += t * v;
+        }
     }
 
     /// `V x` (`x` of the field's size; otherwise `x` is returned unchanged).
@@ -302,16 +430,10 @@ impl VaryingBlur {
         if x.dim() != self.dim {
             return x.to_owned();
         }
-        let mut out = Image::zeros(self.dim);
-        for (i, k) in self.levels.iter().enumerate() {
-            let level = blur(x, k);
-            let c = self.weights(i);
-            ndarray::Zip::from(&mut out)
-                .and(&level)
-                .and(&c)
-                .par_for_each(|o, l, c| *o += c * l);
-        }
-        out
+        let levels: Vec<Image> = self.levels.par_iter().map(|k| blur(x, k)).collect();
+        let mut out = vec![0.0f32; self.dim.0 * self.dim.1];
+        self.mix(&levels, &mut out);
+        Array2::from_shape_vec(self.dim, out).unwrap_or_else(|_| Image::zeros(self.dim))
     }
 
     /// `V^T r`, the exact adjoint of [`VaryingBlur::apply`].
@@ -319,17 +441,26 @@ impl VaryingBlur {
         if r.dim() != self.dim {
             return r.to_owned();
         }
-        let mut out = Image::zeros(self.dim);
-        for (i, k) in self.levels.iter().enumerate() {
-            let c = self.weights(i);
-            let cr = &c * &r;
-            let back = blur_adjoint(cr.view(), k);
-            ndarray::Zip::from(&mut out)
-                .and(&back)
-                .par_for_each(|o, b| *o += b);
-        }
-        out
+        let r = r.as_standard_layout();
+        let Some(rs) = r.as_slice() else {
+            return r.to_owned();
+        };
+        let mut accs = vec![vec![0.0f32; rs.len()]; self.levels.len()];
+        self.split_add(rs, &mut accs);
+        adjoint_levels(self.dim, &accs, &self.levels)
     }
+}
+
+/// `Σ_i G(s_i)^T acc_i` over the stack levels (in parallel over levels).
+pub(crate) fn adjoint_levels(dim: (usize, usize), accs: &[Vec<f32>], kernels: &[Kernel]) -> Image {
+    accs.par_iter()
+        .zip(kernels.par_iter())
+        .filter_map(|(a, k)| {
+            let img = ArrayView2::from_shape(dim, a.as_slice()).ok()?;
+            Some(blur_adjoint(img, k))
+        })
+        .reduce_with(|a, b| a + b)
+        .unwrap_or_else(|| Image::zeros(dim))
 }
 
 /// The smallest positive stack level (HR pixels) when the field reaches 0: below it

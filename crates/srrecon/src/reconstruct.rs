@@ -7,6 +7,7 @@ use imaging::geometry::Transform;
 use ndarray::Array2;
 
 use crate::baseline::bicubic;
+use crate::blur_field::{BlurFieldConfig, estimate_blur_fields, gaussian_sigma};
 use crate::error::{Error, Result};
 use crate::frames::validate_frames;
 use crate::illumination::{IlluminationConfig, estimate_gain};
@@ -86,6 +87,11 @@ pub struct ReconstructionConfig {
     pub illumination: Option<IlluminationConfig>,
     /// Outlier-frame handling.
     pub weighting: FrameWeighting,
+    /// Blind estimation of a spatially varying blur per frame
+    /// ([`crate::blur_field`]; needs a Gaussian PSF, whose sigma sets the mean level);
+    /// `None` (default) = the configured PSF for every frame. Ignored when
+    /// [`FrameInputs::blur_sigma`] gives the fields.
+    pub blur_field: Option<BlurFieldConfig>,
 }
 
 impl ReconstructionConfig {
@@ -115,6 +121,9 @@ pub struct FrameReport {
     pub residual_rms: f64,
     /// Range `(min, max)` of the estimated gain field, with illumination compensation.
     pub gain_range: Option<(f32, f32)>,
+    /// Range `(min, max)` of the estimated blur field (sigma, HR pixels), with
+    /// blur-field estimation ([`ReconstructionConfig::blur_field`]).
+    pub blur_sigma_range: Option<(f32, f32)>,
 }
 
 /// The result of a reconstruction.
@@ -126,7 +135,8 @@ pub struct Reconstruction {
     pub frames: Vec<FrameReport>,
     /// The solver's report of the final solve.
     pub solve: SolveReport,
-    /// Solves run (2 when frame weights changed after the first).
+    /// Solves run: 1, plus one per blur-field round, plus one when frame weights
+    /// changed.
     pub passes: usize,
 }
 
@@ -240,6 +250,12 @@ pub fn reconstruct_with(
             reason: "must be in [0, 1]",
         });
     }
+    if let Some(b) = &config.blur_field
+        && inputs.blur_sigma.is_none()
+    {
+        b.validate()?;
+        gaussian_sigma(&config.operator.psf)?;
+    }
     let scale = config.operator.scale;
     let x0 = bicubic(frames[reference].view(), scale)?;
 
@@ -304,11 +320,12 @@ pub fn reconstruct_with(
                     g.iter()
                         .fold((f32::MAX, f32::MIN), |(lo, hi), &v| (lo.min(v), hi.max(v)))
                 }),
+                blur_sigma_range: None,
             }
         })
         .collect();
 
-    let solve = |reports: &[FrameReport]| -> Result<(Image, SolveReport)> {
+    let solve = |op: &Operator, reports: &[FrameReport]| -> Result<(Image, SolveReport)> {
         if reports.iter().all(|r| r.weight == 0.0) {
             return Err(Error::NoUsableFrames(
                 "every frame was dropped (overlap or registration)",
@@ -319,15 +336,56 @@ pub fn reconstruct_with(
             .zip(reports)
             .map(|(s, r)| s.mapv(|v| v * r.weight as f32))
             .collect();
-        let system = System::new(&op, frames, &weights)?;
+        let system = System::new(op, frames, &weights)?;
         match &config.solver {
             Solver::LeastSquares(c) => least_squares(&system, x0.view(), c),
             Solver::Robust(c) => robust(&system, x0.view(), c),
             Solver::Map(c) => map(&system, x0.view(), c),
         }
     };
-    let (mut x, mut report) = solve(&reports)?;
+    let (mut x, mut report) = solve(&op, &reports)?;
     let mut passes = 1;
+    if let Some(bcfg) = &config.blur_field
+        && inputs.blur_sigma.is_none()
+    {
+        let blur_free = OperatorConfig {
+            psf: crate::psf::Psf::None,
+            ..config.operator
+        };
+        for _ in 0..bcfg.rounds {
+            let weights: Vec<Array2<f32>> = supports
+                .iter()
+                .zip(&reports)
+                .map(|(s, r)| s.mapv(|v| v * r.weight as f32))
+                .collect();
+            let fields = estimate_blur_fields(
+                frames,
+                transforms,
+                reference,
+                Some(&gains),
+                &weights,
+                &x,
+                &config.operator,
+                bcfg,
+            )?;
+            op = Operator::new(
+                frames[reference].dim(),
+                &dims,
+                transforms,
+                Some(&gains),
+                &blur_free,
+            )?;
+            for (k, f) in fields.iter().enumerate() {
+                op.set_blur_field(k, Some(f.view()))?;
+                reports[k].blur_sigma_range = Some(
+                    f.iter()
+                        .fold((f32::MAX, f32::MIN), |(lo, hi), &v| (lo.min(v), hi.max(v))),
+                );
+            }
+            (x, report) = solve(&op, &reports)?;
+            passes += 1;
+        }
+    }
     let rms = |x: &Image| -> Vec<f64> {
         let sim = op.forward_unchecked(x.view());
         sim.iter()
@@ -380,8 +438,8 @@ pub fn reconstruct_with(
             }
         }
         if changed {
-            (x, report) = solve(&reports)?;
-            passes = 2;
+            (x, report) = solve(&op, &reports)?;
+            passes += 1;
             residuals = rms(&x);
         }
     }

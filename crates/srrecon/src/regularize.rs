@@ -1,6 +1,6 @@
 //! Regularisers of the HR estimate: the Tikhonov smoothness term `||Γ x||²` (Γ the
 //! forward differences) and Farsiu et al.'s bilateral total variation (BTV, the
-//! thesis's ref [34]):
+//! thesis's ref \[34\]):
 //!
 //! ```text
 //! BTV(x) = Σ_{0 < |l|,|m| <= P} α^{|l|+|m|} Σ_p ρ(x_p - x_{p+(l,m)})      (each pair once)

@@ -1,4 +1,4 @@
-//! Robust reconstruction after Farsiu et al. (the thesis's ref [34]): an L1 data term,
+//! Robust reconstruction after Farsiu et al. (the thesis's ref \[34\]): an L1 data term,
 //! an optional bilateral-total-variation regulariser and an optional Tikhonov term,
 //!
 //! ```text

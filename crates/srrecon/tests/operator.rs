@@ -98,11 +98,60 @@ fn adjoint_is_exact_with_gains_projective_motion_and_other_frame_sizes() {
         op.set_blur_field(k, Some(field.view())).unwrap();
     }
     check_adjoint(&op, &mut rng);
+    // the burst's shared blur stack gives what each frame's own blur gives
+    let x = Array2::from_shape_fn(hr, |(y, x)| ((x * 7 + y * 13) % 17) as f32 * 10.0);
+    let all = op.forward(x.view()).unwrap();
+    for (k, f) in all.iter().enumerate() {
+        let one = op.forward_frame(k, x.view()).unwrap();
+        assert!(
+            f.iter().zip(one.iter()).all(|(a, b)| (a - b).abs() < 1e-3),
+            "frame {k}"
+        );
+    }
     assert!(
         op.set_blur_field(1, Some(Array2::from_elem((3, 3), 1.0f32).view()))
             .is_err()
     );
+    assert!(
+        op.set_blur_field(1, Some(Array2::from_elem(hr, -1.0f32).view()))
+            .is_err()
+    );
+    check_adjoint(&op, &mut rng);
     assert!(op.set_blur_field(7, None).is_err());
+    // a constant field with no PSF is that uniform PSF
+    let flat = Array2::from_elem(hr, 1.3f32);
+    let mut fielded = Operator::new(
+        lr,
+        &dims,
+        &t,
+        Some(&gains),
+        &OperatorConfig {
+            psf: Psf::None,
+            ..cfg
+        },
+    )
+    .unwrap();
+    for k in 0..dims.len() {
+        fielded.set_blur_field(k, Some(flat.view())).unwrap();
+    }
+    let uniform = Operator::new(
+        lr,
+        &dims,
+        &t,
+        Some(&gains),
+        &OperatorConfig {
+            psf: Psf::Gaussian { sigma: 1.3 },
+            ..cfg
+        },
+    )
+    .unwrap();
+    let (a, b) = (
+        fielded.forward(x.view()).unwrap(),
+        uniform.forward(x.view()).unwrap(),
+    );
+    for (fa, fb) in a.iter().zip(&b) {
+        assert!(fa.iter().zip(fb.iter()).all(|(p, q)| (p - q).abs() < 1e-2));
+    }
 }
 
 #[test]

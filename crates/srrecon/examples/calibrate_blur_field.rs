@@ -1,0 +1,124 @@
+//! The measurements behind [`srrecon::blur_field::BlurFieldConfig`]'s defaults: the
+//! recommended reconstruction with one PSF (the mid-range sigma) against the same with
+//! blind per-frame blur fields, on bursts of the `mixed`, `foliage`, `text` and
+//! `texture` scenes (not the thesis's `buildings`, which is the test): 8 frames, 240 x
+//! 240 HR, magnification 1.8, affine motion, noise sigma 1 and 6, each frame blurred by
+//! its own smooth random field spanning sigma `lo..hi` HR px (or uniformly when `lo` =
+//! `hi`).
+//!
+//! ```text
+//! cargo run --release -p srrecon --example calibrate_blur_field [lo hi [tile,...]]
+//! ```
+//!
+//! Defaults: `1.25 2.25` (the span of thesis set 2) and tiles 16, 24, 32; run it with
+//! `1.5 1.5` for the uniform-blur check. Prints `eps_re / eps_re(bicubic)` per burst and
+//! the geometric mean.
+
+use imaging::Image;
+use imaging::forward::ForwardModel;
+use imaging::geometry::Transform;
+use imaging::resample::Psf;
+use imaging::scenes::{Scene, render};
+use srrecon::blur_field::BlurFieldConfig;
+use srrecon::operator::OperatorConfig;
+use srrecon::{FrameInputs, ReconstructionConfig, reconstruct_with};
+
+/// HR border left out of `eps_re`.
+const MARGIN: usize = 8;
+/// HR size of the calibration scenes.
+const HR: (usize, usize) = (240, 240);
+const SCALE: f64 = 1.8;
+
+fn eps(a: &Image, b: &Image) -> f64 {
+    let (h, w) = a.dim();
+    let s = ndarray::s![MARGIN..h - MARGIN, MARGIN..w - MARGIN];
+    imaging::metrics::rmse(a.slice(s), b.slice(s)).unwrap_or(f64::NAN)
+}
+
+fn main() {
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    let lo: f64 = args.first().and_then(|v| v.parse().ok()).unwrap_or(1.25);
+    let hi: f64 = args.get(1).and_then(|v| v.parse().ok()).unwrap_or(2.25);
+    let tiles: Vec<usize> = args
+        .get(2)
+        .map(|a| a.split(',').filter_map(|v| v.parse().ok()).collect())
+        .unwrap_or_else(|| vec![16, 24, 32]);
+    let mid = 0.5 * (lo + hi);
+    let mut logs = vec![0.0f64; 1 + tiles.len()];
+    let mut n = 0.0;
+    for (i, scene) in [Scene::Mixed, Scene::Foliage, Scene::Text, Scene::Texture]
+        .into_iter()
+        .enumerate()
+    {
+        for sigma in [1.0, 6.0] {
+            let seed = 7 + i as u64;
+            let hr = render(scene, HR, seed).expect("render");
+            let sim = ForwardModel {
+                frames: 8,
+                scale: SCALE,
+                psf: if lo < hi {
+                    Psf::None
+                } else {
+                    Psf::Gaussian { sigma: lo }
+                },
+                varying_blur: (lo < hi).then_some((lo, hi)),
+                noise_sigma: sigma,
+                seed: seed + 100,
+                ..Default::default()
+            }
+            .simulate(hr.view())
+            .expect("simulate");
+            let hd = srrecon::frames::hr_dim(sim.frames[0].dim(), SCALE).expect("grid");
+            let truth = hr
+                .slice(ndarray::s![..hd.0.min(HR.0), ..hd.1.min(HR.1)])
+                .to_owned();
+            let transforms: Vec<Transform> = sim.truth.iter().map(|t| t.transform).collect();
+            let bic = srrecon::baseline::bicubic(sim.frames[0].view(), SCALE).expect("bicubic");
+            let base = ReconstructionConfig {
+                operator: OperatorConfig {
+                    scale: SCALE,
+                    psf: Psf::Gaussian { sigma: mid },
+                    ..Default::default()
+                },
+                ..ReconstructionConfig::recommended()
+            };
+            let mut ratios = Vec::new();
+            for blur_field in std::iter::once(None).chain(tiles.iter().map(|&tile| {
+                Some(BlurFieldConfig {
+                    tile,
+                    ..Default::default()
+                })
+            })) {
+                let cfg = ReconstructionConfig { blur_field, ..base };
+                let r = reconstruct_with(&sim.frames, &transforms, 0, &FrameInputs::default(), &cfg)
+                    .expect("reconstruct");
+                ratios.push(eps(&r.image, &truth) / eps(&bic, &truth));
+            }
+            println!(
+                "{:>8} sigma {sigma}: single PSF {:.4}  estimated fields (tile {}) {}",
+                scene.name(),
+                ratios[0],
+                tiles.iter().map(|t| t.to_string()).collect::<Vec<_>>().join(", "),
+                ratios[1..]
+                    .iter()
+                    .map(|r| format!("{r:.4}"))
+                    .collect::<Vec<_>>()
+                    .join(" ")
+            );
+            for (l, r) in logs.iter_mut().zip(&ratios) {
+                *l += r.ln();
+            }
+            n += 1.0;
+        }
+    }
+    println!(
+        "geometric mean over {n} bursts: single PSF {:.4}; estimated fields {}",
+        (logs[0] / n).exp(),
+        tiles
+            .iter()
+            .zip(&logs[1..])
+            .map(|(t, l)| format!("tile {t}: {:.4}", (l / n).exp()))
+            .collect::<Vec<_>>()
+            .join(", ")
+    );
+}
