@@ -1,6 +1,7 @@
 //! Registration speed: an affine 512x512 pair from the identity, displacement <= 5 px,
 //! local phase and GD (`cargo bench -p register`), with all cores (rayon's default
-//! pool) and on one thread.
+//! pool) and on one thread; and local phase with its default coarse initialisation
+//! (phase correlation on a level of at most 256 px, what `hqimage register` runs).
 //!
 //! The pair is also written to `target/bench-pairs/` (16-bit PNGs and the true
 //! matrix), so that peer tools can be timed on exactly the same input:
@@ -85,6 +86,10 @@ fn bench(c: &mut Criterion) {
             b.iter(|| one_thread.install(|| register(r.view(), m.view(), &cfg).is_ok()))
         });
     }
+    let default_phase = Config::new(Method::Phase, Model::Affine);
+    g.bench_function("phase_with_initialisation", |b| {
+        b.iter(|| register(r.view(), m.view(), &default_phase).is_ok())
+    });
     g.finish();
 }
 

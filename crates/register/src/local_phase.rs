@@ -206,6 +206,15 @@ pub struct PhaseConfig {
     /// A coarse initialisation whose correlation peak is below this is replaced by
     /// the identity (default 0.1).
     pub init_min_peak: f64,
+    /// Sub-pixel resolution of the coarse initialisation's phase correlation (its
+    /// peak to `1 / init_upsample` pixel of the initialisation level; default 10). The
+    /// iterations need the start only within their capture range of several pixels,
+    /// so the standalone method's 1/100 px over up to 10 passes (several times the
+    /// work) buys nothing here.
+    pub init_upsample: usize,
+    /// Bias-removing re-estimation passes of the coarse initialisation's phase
+    /// correlation (default 1; the standalone method allows up to 10).
+    pub init_refinements: usize,
     /// Smallest fraction of the reference that must map inside the moving image for
     /// a result to be accepted (default 0.3).
     pub min_overlap: f64,
@@ -257,6 +266,8 @@ impl Default for PhaseConfig {
             init_max_side: 256,
             max_periodicity: 0.8,
             init_min_peak: 0.1,
+            init_upsample: 10,
+            init_refinements: 1,
             min_overlap: 0.3,
         }
     }
@@ -320,6 +331,9 @@ impl PhaseConfig {
         }
         if !(self.init_min_peak.is_finite() && (0.0..1.0).contains(&self.init_min_peak)) {
             return bad("phase.init_min_peak", self.init_min_peak, "must be in [0, 1)");
+        }
+        if self.init_upsample == 0 {
+            return bad("phase.init_upsample", 0.0, "must be >= 1");
         }
         if !(self.min_overlap > 0.0 && self.min_overlap <= 1.0) {
             return bad("phase.min_overlap", self.min_overlap, "must be in (0, 1]");
@@ -1107,12 +1121,23 @@ fn initialise(
     let (rows, cols) = reference.dim();
     let max_shift = MAX_INIT_SHIFT * rows.min(cols) as f64;
     let min_peak = cfg.phase.init_min_peak;
+    let coarse = |pc: &crate::phasecorr::PhaseCorrConfig| crate::phasecorr::PhaseCorrConfig {
+        upsample: cfg.phase.init_upsample,
+        refinements: cfg.phase.init_refinements,
+        ..*pc
+    };
     let found = match cfg.phase.init {
         Init::Identity => None,
         Init::PhaseCorrelation => {
-            crate::phasecorr::register_translation(reference, moving, &cfg.phasecorr).ok()
+            crate::phasecorr::register_translation(reference, moving, &coarse(&cfg.phasecorr)).ok()
         }
-        Init::FourierMellin => crate::fmt::register_similarity(reference, moving, &cfg.fmt).ok(),
+        Init::FourierMellin => {
+            let fmt = crate::fmt::FmtConfig {
+                phasecorr: coarse(&cfg.fmt.phasecorr),
+                ..cfg.fmt
+            };
+            crate::fmt::register_similarity(reference, moving, &fmt).ok()
+        }
     };
     let t = match found {
         Some((t, peak)) if peak >= min_peak => {

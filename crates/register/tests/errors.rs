@@ -112,6 +112,12 @@ fn unsupported_models_and_bad_parameters() {
         register(a.view(), a.view(), &cfg),
         Err(Error::InvalidParameter { .. })
     ));
+    let mut cfg = Config::default();
+    cfg.phase.init_upsample = 0;
+    assert!(matches!(
+        register(a.view(), a.view(), &cfg),
+        Err(Error::InvalidParameter { .. })
+    ));
     let mut cfg = Config::new(Method::Gd, Model::Affine);
     cfg.gd.tolerance = -1.0;
     assert!(matches!(
