@@ -83,7 +83,7 @@ fn magnitude_spectrum(img: ArrayView2<'_, f32>, fft: &Fft2) -> Array2<f64> {
         let fx = crate::fft2::signed_bin(x, w) / w as f64;
         let c = (std::f64::consts::PI * fx).cos() * (std::f64::consts::PI * fy).cos();
         let hp = (1.0 - c) * (2.0 - c);
-        (1.0 + hp * f[[y, x]].norm()).ln()
+        (1.0 + hp * crate::phasecorr::magnitude(f[[y, x]])).ln()
     })
 }
 

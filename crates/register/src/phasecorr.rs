@@ -105,6 +105,13 @@ pub(crate) fn windowed(img: ArrayView2<'_, f32>) -> Array2<Complex64> {
     })
 }
 
+/// `|z|` without `hypot`'s overflow guard: spectra of 0..255 images are far from the
+/// f64 range, and this runs once per frequency.
+#[inline]
+pub(crate) fn magnitude(z: Complex64) -> f64 {
+    (z.re * z.re + z.im * z.im).sqrt()
+}
+
 /// The normalised cross-power spectrum `M R* / |M R*|`, Gaussian-weighted.
 pub(crate) fn cross_power(fr: &Array2<Complex64>, fm: &Array2<Complex64>, lowpass: f64) -> Array2<Complex64> {
     let (h, w) = fr.dim();
@@ -113,24 +120,31 @@ pub(crate) fn cross_power(fr: &Array2<Complex64>, fm: &Array2<Complex64>, lowpas
     let max_mag = fr
         .iter()
         .zip(fm.iter())
-        .map(|(a, b)| (a * b.conj()).norm())
+        .map(|(a, b)| magnitude(a * b.conj()))
         .fold(0.0, f64::max);
     let floor = MAG_FLOOR * max_mag.max(f64::MIN_POSITIVE);
+    // the Gaussian weight is separable: exp(-(fx² + fy²) / 2l²) = gx(fx) gy(fy), with
+    // frequencies as fractions of Nyquist
+    let weight = |n: usize| -> Vec<f64> {
+        (0..n)
+            .map(|i| {
+                if lowpass > 0.0 {
+                    let f = signed_bin(i, n) / (0.5 * n as f64);
+                    (-(f * f) / (2.0 * lowpass * lowpass)).exp()
+                } else {
+                    1.0
+                }
+            })
+            .collect()
+    };
+    let (gy, gx) = (weight(h), weight(w));
     Array2::from_shape_fn((h, w), |(y, x)| {
         let c = fm[[y, x]] * fr[[y, x]].conj();
-        let n = c.norm();
+        let n = magnitude(c);
         if n <= floor {
             return Complex64::new(0.0, 0.0);
         }
-        let g = if lowpass > 0.0 {
-            // frequencies as fractions of Nyquist
-            let fy = signed_bin(y, h) / (0.5 * h as f64);
-            let fx = signed_bin(x, w) / (0.5 * w as f64);
-            (-(fx * fx + fy * fy) / (2.0 * lowpass * lowpass)).exp()
-        } else {
-            1.0
-        };
-        c * (g / n)
+        c * (gy[y] * gx[x] / n)
     })
 }
 
@@ -139,7 +153,11 @@ pub(crate) fn locate_peak(c: &Array2<Complex64>, upsample: usize, fft: &Fft2) ->
     let (h, w) = c.dim();
     let mut corr = c.clone();
     fft.inverse(&mut corr);
-    let norm: f64 = c.iter().map(|v| v.norm()).sum::<f64>().max(f64::MIN_POSITIVE);
+    let norm: f64 = c
+        .iter()
+        .map(|&v| magnitude(v))
+        .sum::<f64>()
+        .max(f64::MIN_POSITIVE);
     let (mut best, mut at) = (f64::MIN, (0usize, 0usize));
     for ((y, x), v) in corr.indexed_iter() {
         if v.re > best {
