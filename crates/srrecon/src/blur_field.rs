@@ -29,7 +29,7 @@
 //! well). What the data do determine is each frame's blur *relative to the others*.
 //! The absolute level is therefore kept from the caller's PSF: `v_kt = σ₀² + v̂_kt -
 //! v̄`, with `v̄` the mean of `v̂` over all tiles of all frames (weighted by the tiles'
-//! data); a second estimate-and-solve round does not recover the common part either.
+//! data); further estimate-and-solve rounds cannot recover the common part either.
 //! Tile values are smoothed by a 3 x 3 binomial filter weighted by the tiles' data and
 //! read at every HR pixel by bilinear interpolation in the frame's coordinates.
 //!
@@ -52,8 +52,9 @@ use ndarray::Array2;
 use rayon::prelude::*;
 
 use crate::error::{Error, Result};
+use crate::frames::{check_image, validate_frames};
 use crate::operator::{Operator, OperatorConfig};
-use crate::psf::Psf;
+use crate::psf::{Kernel, Psf, blur};
 
 /// Parameters of [`estimate_blur_fields`].
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -76,8 +77,8 @@ pub struct BlurFieldConfig {
     /// out (>= 0). Default 1e-3.
     pub min_contrast: f64,
     /// Estimate-and-solve rounds in [`crate::reconstruct_with`] (>= 1). Default 1:
-    /// a second round changed `eps_re` by under 0.1 % (the identifiable part, the
-    /// frames' blur relative to each other, is found in the first).
+    /// the identifiable part, the frames' blur relative to each other, is found in the
+    /// first; later rounds refine it from a better `x̂` at the cost of a solve each.
     pub rounds: usize,
 }
 
@@ -177,34 +178,43 @@ pub fn estimate_blur_fields(
 ) -> Result<Vec<Image>> {
     config.validate()?;
     let sigma0 = gaussian_sigma(&operator.psf)?;
-    if frames.is_empty() || transforms.len() != frames.len() || weights.len() != frames.len() {
+    validate_frames(frames, reference)?;
+    check_image(x.view(), "estimate", 0)?;
+    if transforms.len() != frames.len() || weights.len() != frames.len() {
         return Err(Error::SizeMismatch {
             what: "frames, transforms and weights",
             expected: (frames.len(), frames.len()),
             got: (transforms.len(), weights.len()),
         });
     }
-    let ref_dim = frames
-        .get(reference)
-        .map(|f| f.dim())
-        .ok_or(Error::InvalidParameter {
-            name: "reference",
-            value: reference as f64,
-            reason: "out of range",
-        })?;
     let dims: Vec<_> = frames.iter().map(|f| f.dim()).collect();
-    for (k, (w, d)) in weights.iter().zip(&dims).enumerate() {
+    for (w, d) in weights.iter().zip(&dims) {
         if w.dim() != *d {
             return Err(Error::SizeMismatch {
-                what: if k == reference {
-                    "reference weight map vs frame"
-                } else {
-                    "weight map vs frame"
-                },
+                what: "weight map vs frame",
                 expected: *d,
                 got: w.dim(),
             });
         }
+    }
+    // one blur-free operator; each candidate PSF is applied to `x` before it
+    let sampler = Operator::new(
+        dims[reference],
+        &dims,
+        transforms,
+        gains,
+        &OperatorConfig {
+            psf: Psf::None,
+            ..*operator
+        },
+    )?;
+    let hr = sampler.hr_dim();
+    if hr != x.dim() {
+        return Err(Error::SizeMismatch {
+            what: "estimate vs HR grid",
+            expected: hr,
+            got: x.dim(),
+        });
     }
     let tile = config.tile;
     let sigmas = config.sigmas(sigma0);
@@ -222,19 +232,8 @@ pub fn estimate_blur_fields(
         })
         .collect();
     for (j, &s) in sigmas.iter().enumerate() {
-        let cfg = OperatorConfig {
-            psf: Psf::Gaussian { sigma: s },
-            ..*operator
-        };
-        let op = Operator::new(ref_dim, &dims, transforms, gains, &cfg)?;
-        if op.hr_dim() != x.dim() {
-            return Err(Error::SizeMismatch {
-                what: "estimate vs HR grid",
-                expected: op.hr_dim(),
-                got: x.dim(),
-            });
-        }
-        let pred = op.forward_unchecked(x.view());
+        let blurred = blur(x.view(), &Kernel::new(&Psf::Gaussian { sigma: s })?);
+        let pred = sampler.forward_unchecked(blurred.view());
         tiles
             .par_iter_mut()
             .zip(pred.par_iter())
@@ -292,7 +291,6 @@ pub fn estimate_blur_fields(
     }
 
     // smooth the tile grids and read them at every HR pixel of the reference grid
-    let hr = crate::frames::hr_dim(ref_dim, operator.scale)?;
     let scale = operator.scale;
     Ok(tiles
         .par_iter()

@@ -284,9 +284,10 @@ impl Operator {
     /// `sigma` (HR pixels, on the reference's HR grid, >= 0; [`VaryingBlur`]). `None`
     /// removes it. The forward model of a burst usually knows the blur on frame `k`'s
     /// own grid; warp it to the reference grid first (`sigma_ref(p) = sigma_k(G_k p)`).
-    /// Costs one blur per stack level and frame in every forward and adjoint pass.
+    /// All frames' blurs share one stack of levels spanning their sigmas: a forward or
+    /// adjoint pass blurs once per level, plus a per-pixel mix per blurred frame. On
+    /// error the operator is unchanged.
     pub fn set_blur_field(&mut self, k: usize, sigma: Option<ArrayView2<'_, f32>>) -> Result<()> {
-        let hr = self.hr_dim;
         if k >= self.frames.len() {
             return Err(Error::InvalidParameter {
                 name: "frame index",
@@ -294,31 +295,66 @@ impl Operator {
                 reason: "out of range",
             });
         }
-        let field = match sigma {
-            Some(s) => {
-                if s.dim() != hr {
-                    return Err(Error::SizeMismatch {
-                        what: "blur sigma field vs HR grid",
-                        expected: hr,
-                        got: s.dim(),
-                    });
-                }
-                Some((s.to_owned(), sigma_range(s)?))
-            }
-            None => None,
-        };
+        let field = self.checked_field(sigma)?;
         let previous = std::mem::replace(&mut self.frames[k].blur_sigma, field);
-        if let Err(e) = self.rebuild_blur_stack(k) {
+        if let Err(e) = self.rebuild_blur_stack(Some(k)) {
             self.frames[k].blur_sigma = previous;
-            self.rebuild_blur_stack(k)?;
+            self.rebuild_blur_stack(Some(k))?;
             return Err(e);
         }
         Ok(())
     }
 
+    /// [`Operator::set_blur_field`] for every frame at once (one entry per frame),
+    /// building the shared stack once. On error the operator is unchanged.
+    pub fn set_blur_fields(&mut self, sigmas: &[Option<ArrayView2<'_, f32>>]) -> Result<()> {
+        if sigmas.len() != self.frames.len() {
+            return Err(Error::SizeMismatch {
+                what: "number of blur fields vs frames",
+                expected: (self.frames.len(), 0),
+                got: (sigmas.len(), 0),
+            });
+        }
+        let fields = sigmas
+            .iter()
+            .map(|s| self.checked_field(*s))
+            .collect::<Result<Vec<_>>>()?;
+        let previous: Vec<_> = self
+            .frames
+            .iter_mut()
+            .zip(fields)
+            .map(|(f, field)| std::mem::replace(&mut f.blur_sigma, field))
+            .collect();
+        if let Err(e) = self.rebuild_blur_stack(None) {
+            for (f, p) in self.frames.iter_mut().zip(previous) {
+                f.blur_sigma = p;
+            }
+            self.rebuild_blur_stack(None)?;
+            return Err(e);
+        }
+        Ok(())
+    }
+
+    /// A blur sigma field checked against the HR grid, with its range.
+    fn checked_field(&self, sigma: Option<ArrayView2<'_, f32>>) -> Result<Option<(Image, (f64, f64))>> {
+        sigma
+            .map(|s| {
+                if s.dim() != self.hr_dim {
+                    return Err(Error::SizeMismatch {
+                        what: "blur sigma field vs HR grid",
+                        expected: self.hr_dim,
+                        got: s.dim(),
+                    });
+                }
+                Ok((s.to_owned(), sigma_range(s)?))
+            })
+            .transpose()
+    }
+
     /// Rebuilds the shared blur stack over the range of all frames' fields, and the
-    /// mixture of frame `changed` on it (every frame's when the stack changed).
-    fn rebuild_blur_stack(&mut self, changed: usize) -> Result<()> {
+    /// mixture of frame `changed` on it (every frame's when the stack changed or
+    /// `changed` is `None`).
+    fn rebuild_blur_stack(&mut self, changed: Option<usize>) -> Result<()> {
         let (mut lo, mut hi, mut any) = (f64::INFINITY, 0.0f64, false);
         for f in &self.frames {
             if let Some((_, (a, b))) = f.blur_sigma {
@@ -339,7 +375,7 @@ impl Operator {
             .frames
             .iter()
             .enumerate()
-            .filter(|&(k, _)| !same || k == changed)
+            .filter(|&(k, _)| !same || changed.is_none_or(|c| c == k))
             .map(|(k, f)| {
                 let b = f
                     .blur_sigma

@@ -209,7 +209,8 @@ pub fn blur(x: ArrayView2<'_, f32>, k: &Kernel) -> Image {
     columns_forward(&h, k)
 }
 
-/// `B^T y`: the exact adjoint of [`blur`] (columns, then rows, each transposed).
+/// `B^T y`: the exact adjoint of [`blur`] (the transposed column pass, then the
+/// transposed row pass).
 pub fn blur_adjoint(y: ArrayView2<'_, f32>, k: &Kernel) -> Image {
     if k.is_identity() {
         return y.to_owned();
@@ -233,8 +234,6 @@ pub fn blur_adjoint(y: ArrayView2<'_, f32>, k: &Kernel) -> Image {
 #[derive(Debug, Clone)]
 pub struct VaryingBlur {
     levels: Vec<Kernel>,
-    /// The levels' sigmas, ascending (HR pixels).
-    sigmas: Vec<f64>,
     /// Per pixel (row-major): the lower level `i` of its bin.
     bin: Vec<u32>,
     /// Per pixel: the weight `t` of level `i + 1`.
@@ -352,7 +351,6 @@ impl VaryingBlur {
             .unzip();
         Ok(VaryingBlur {
             levels,
-            sigmas: sig,
             bin,
             upper,
             dim: sigma.dim(),
@@ -389,11 +387,6 @@ impl VaryingBlur {
     /// Number of stack levels.
     pub fn levels(&self) -> usize {
         self.levels.len()
-    }
-
-    /// The stack levels' sigmas (HR pixels, ascending).
-    pub fn level_sigmas(&self) -> &[f64] {
-        &self.sigmas
     }
 
     /// `Σ_i c_i ⊙ L_i`: the per-pixel mixture of the blurred images `levels` (one

@@ -289,11 +289,8 @@ pub fn reconstruct_with(
         &config.operator,
     )?;
     if let Some(fields) = inputs.blur_sigma {
-        for (k, f) in fields.iter().enumerate() {
-            if let Some(f) = f {
-                op.set_blur_field(k, Some(f.view()))?;
-            }
-        }
+        let views: Vec<_> = fields.iter().map(|f| f.as_ref().map(|f| f.view())).collect();
+        op.set_blur_fields(&views)?;
     }
 
     let supports: Vec<Array2<f32>> = (0..frames.len())
@@ -316,26 +313,27 @@ pub fn reconstruct_with(
                 reason,
                 overlap,
                 residual_rms: f64::NAN,
-                gain_range: gains[k].as_ref().map(|g| {
-                    g.iter()
-                        .fold((f32::MAX, f32::MIN), |(lo, hi), &v| (lo.min(v), hi.max(v)))
-                }),
+                gain_range: gains[k].as_ref().map(value_range),
                 blur_sigma_range: None,
             }
         })
         .collect();
 
+    // per-pixel data weights: the support scaled by each frame's weight
+    let data_weights = |reports: &[FrameReport]| -> Vec<Array2<f32>> {
+        supports
+            .iter()
+            .zip(reports)
+            .map(|(s, r)| s.mapv(|v| v * r.weight as f32))
+            .collect()
+    };
     let solve = |op: &Operator, reports: &[FrameReport]| -> Result<(Image, SolveReport)> {
         if reports.iter().all(|r| r.weight == 0.0) {
             return Err(Error::NoUsableFrames(
                 "every frame was dropped (overlap or registration)",
             ));
         }
-        let weights: Vec<Array2<f32>> = supports
-            .iter()
-            .zip(reports)
-            .map(|(s, r)| s.mapv(|v| v * r.weight as f32))
-            .collect();
+        let weights = data_weights(reports);
         let system = System::new(op, frames, &weights)?;
         match &config.solver {
             Solver::LeastSquares(c) => least_squares(&system, x0.view(), c),
@@ -353,17 +351,12 @@ pub fn reconstruct_with(
             ..config.operator
         };
         for _ in 0..bcfg.rounds {
-            let weights: Vec<Array2<f32>> = supports
-                .iter()
-                .zip(&reports)
-                .map(|(s, r)| s.mapv(|v| v * r.weight as f32))
-                .collect();
             let fields = estimate_blur_fields(
                 frames,
                 transforms,
                 reference,
                 Some(&gains),
-                &weights,
+                &data_weights(&reports),
                 &x,
                 &config.operator,
                 bcfg,
@@ -375,12 +368,10 @@ pub fn reconstruct_with(
                 Some(&gains),
                 &blur_free,
             )?;
-            for (k, f) in fields.iter().enumerate() {
-                op.set_blur_field(k, Some(f.view()))?;
-                reports[k].blur_sigma_range = Some(
-                    f.iter()
-                        .fold((f32::MAX, f32::MIN), |(lo, hi), &v| (lo.min(v), hi.max(v))),
-                );
+            let views: Vec<_> = fields.iter().map(|f| Some(f.view())).collect();
+            op.set_blur_fields(&views)?;
+            for (rep, f) in reports.iter_mut().zip(&fields) {
+                rep.blur_sigma_range = Some(value_range(f));
             }
             (x, report) = solve(&op, &reports)?;
             passes += 1;
@@ -452,4 +443,10 @@ pub fn reconstruct_with(
         solve: report,
         passes,
     })
+}
+
+/// `(min, max)` of an image's values.
+fn value_range(img: &Image) -> (f32, f32) {
+    img.iter()
+        .fold((f32::MAX, f32::MIN), |(lo, hi), &v| (lo.min(v), hi.max(v)))
 }

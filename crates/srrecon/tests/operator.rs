@@ -120,31 +120,22 @@ fn adjoint_is_exact_with_gains_projective_motion_and_other_frame_sizes() {
     assert!(op.set_blur_field(7, None).is_err());
     // a constant field with no PSF is that uniform PSF
     let flat = Array2::from_elem(hr, 1.3f32);
-    let mut fielded = Operator::new(
-        lr,
-        &dims,
-        &t,
-        Some(&gains),
-        &OperatorConfig {
-            psf: Psf::None,
-            ..cfg
-        },
-    )
-    .unwrap();
+    let with_psf = |psf| Operator::new(lr, &dims, &t, Some(&gains), &OperatorConfig { psf, ..cfg }).unwrap();
+    let mut fielded = with_psf(Psf::None);
     for k in 0..dims.len() {
         fielded.set_blur_field(k, Some(flat.view())).unwrap();
     }
-    let uniform = Operator::new(
-        lr,
-        &dims,
-        &t,
-        Some(&gains),
-        &OperatorConfig {
-            psf: Psf::Gaussian { sigma: 1.3 },
-            ..cfg
-        },
-    )
-    .unwrap();
+    let uniform = with_psf(Psf::Gaussian { sigma: 1.3 });
+    // all frames at once: the same operator
+    let mut batch = with_psf(Psf::None);
+    assert!(batch.set_blur_fields(&[Some(flat.view())]).is_err());
+    batch
+        .set_blur_fields(&vec![Some(flat.view()); dims.len()])
+        .unwrap();
+    assert_eq!(
+        fielded.forward(x.view()).unwrap(),
+        batch.forward(x.view()).unwrap()
+    );
     let (a, b) = (
         fielded.forward(x.view()).unwrap(),
         uniform.forward(x.view()).unwrap(),
