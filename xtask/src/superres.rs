@@ -41,6 +41,7 @@ use imaging::scenes::{Scene, render};
 use imaging::warp::{Border, Interpolation, WarpOptions, warp};
 use serde::{Deserialize, Serialize};
 use srrecon::blur_field::BlurFieldConfig;
+use srrecon::map::{CrossValidation, MapConfig};
 use srrecon::operator::OperatorConfig;
 use srrecon::robust::RobustConfig;
 use srrecon::{FrameInputs, Pipeline, PipelineConfig, ReconstructionConfig, Solver, reconstruct_with};
@@ -275,7 +276,10 @@ const NOTES: &str = "## Where the error comes from (development measurements)\n\
   2–10 % better than the converged optimum (semi-convergence); the recommended solver runs to convergence \
   instead, because an iteration count is no principled regulariser. The automatic weights follow \
   `λ ∝ σ̂² / b̂` (empirical Bayes): on the calibration scenes the best constant was the same at σ 1, 3 and 6, \
-  which the sparsity-style `λ ∝ σ̂` law was not (its best constant grew fourfold from σ 1 to 6).\n\
+  which the sparsity-style `λ ∝ σ̂` law was not (its best constant grew fourfold from σ 1 to 6). The best \
+  constant does depend on the scene (about 0.05–0.4 over the calibration scenes and these sets): the \
+  cross-validated column chooses it per burst from the frames alone (live figures above; on set 2 the \
+  blur-field passes keep the first pass's choice, because the fields are fitted to every frame).\n\
 - **Noise estimate.** The single-frame estimator reads aliased fine texture as noise at low σ: σ̂ = 1.15–1.30 \
   for σ = 1.04 here, up to 2x on sharp text; within 5 % at σ ≥ 3.\n";
 
@@ -291,6 +295,11 @@ struct Row {
     /// MAP with true transforms and per-frame blur fields estimated from the frames
     /// (`ReconstructionConfig::blur_field`; set 2).
     ideal_map_estimated: Option<f64>,
+    /// MAP with true transforms and `c_λ` cross-validated over the frames
+    /// (`MapConfig::cross_validation`): eps_re and the chosen `c_λ`.
+    ideal_map_cv: (f64, f64),
+    /// The same with per-frame blur fields estimated from the frames (set 2).
+    ideal_map_estimated_cv: Option<f64>,
     /// MAP with true transforms and the known per-frame blur fields (set 2).
     ideal_map_field: Option<f64>,
     /// MAP with true transforms and the known fields' part that the data determine:
@@ -480,6 +489,34 @@ fn run_level(root: &Path, level: &Level) -> Result<Row, String> {
         }
         None => None,
     };
+    let cv_cfg = match map_cfg.solver {
+        Solver::Map(m) => ReconstructionConfig {
+            solver: Solver::Map(MapConfig {
+                cross_validation: Some(CrossValidation::default()),
+                ..m
+            }),
+            ..map_cfg
+        },
+        _ => return Err("the recommended solver is not MAP".into()),
+    };
+    let ideal_map_cv = {
+        let rec = reconstruct_with(&frames, &truths, 0, &FrameInputs::default(), &cv_cfg)
+            .map_err(err("SR ideal MAP cross-validated"))?;
+        let c = rec.solve.map.map_or(f64::NAN, |m| m.btv_constant);
+        (eps_re(&rec.image, &truth)?, c)
+    };
+    let ideal_map_estimated_cv = match level.varying_blur {
+        Some(_) => {
+            let cfg = ReconstructionConfig {
+                blur_field: Some(BlurFieldConfig::default()),
+                ..cv_cfg
+            };
+            let rec = reconstruct_with(&frames, &truths, 0, &FrameInputs::default(), &cfg)
+                .map_err(err("SR ideal MAP estimated fields cross-validated"))?;
+            Some(eps_re(&rec.image, &truth)?)
+        }
+        None => None,
+    };
     let (ideal_map_field, ideal_map_relative) = match blur_fields(root, level, &truths)? {
         Some(fields) => {
             let cfg = ReconstructionConfig {
@@ -547,6 +584,8 @@ fn run_level(root: &Path, level: &Level) -> Result<Row, String> {
         ideal: eps_re(&ideal.image, &truth)?,
         ideal_map: (eps_re(&ideal_map.image, &truth)?, map_sigma),
         ideal_map_estimated,
+        ideal_map_cv,
+        ideal_map_estimated_cv,
         ideal_map_field,
         ideal_map_relative,
         phase_map: eps_re(&phase_map.image, &truth)?,
@@ -609,11 +648,15 @@ fn recommended_table(set: u32, rows: &[Row]) -> String {
     if field {
         s += " Ideal, recommended + estimated blur fields ε_re | + estimated fields / bicubic | Ideal, recommended + known relative blur ε_re | + known relative / bicubic | Ideal, recommended + known blur fields ε_re | + known fields / bicubic |";
     }
+    s += " Ideal, recommended + cross-validated c_λ ε_re (c_λ) | + cross-validated / bicubic |";
+    if field {
+        s += " Ideal, + estimated fields + cross-validated ε_re | + fields + cross-validated / bicubic |";
+    }
     s += " Phase, recommended ε_re | phase recommended / bicubic |\n|---|---|---|---|---|---|";
     if field {
-        s += "---|---|---|---|---|---|";
+        s += "---|---|---|---|---|---|---|---|";
     }
-    s += "---|---|\n";
+    s += "---|---|---|---|\n";
     for r in rows {
         let t = target(set, r.sigma);
         let ratio = r.ideal_map.0 / r.bicubic;
@@ -636,6 +679,18 @@ fn recommended_table(set: u32, rows: &[Row]) -> String {
                     }
                     None => s += " – | – |",
                 }
+            }
+        }
+        let (cv, c) = r.ideal_map_cv;
+        let cvr = cv / r.bicubic;
+        s += &format!(" {cv:.3} ({c:.3}) | {cvr:.3}{} |", target_note(cvr, t));
+        if field {
+            match r.ideal_map_estimated_cv {
+                Some(f) => {
+                    let fr = f / r.bicubic;
+                    s += &format!(" {f:.3} | {fr:.3}{} |", target_note(fr, t));
+                }
+                None => s += " – | – |",
             }
         }
         s += &format!(" {:.3} | {:.3} |\n", r.phase_map, r.phase_map / r.bicubic);
@@ -669,6 +724,16 @@ fn figures(set: u32, rows: &[Row]) -> Vec<Figure> {
         if let Some(f) = r.ideal_map_estimated {
             out.push(Figure {
                 key: key("ideal_recommended_estimated_blur_over_bicubic"),
+                value: f / r.bicubic,
+            });
+        }
+        out.push(Figure {
+            key: key("ideal_recommended_cv_over_bicubic"),
+            value: r.ideal_map_cv.0 / r.bicubic,
+        });
+        if let Some(f) = r.ideal_map_estimated_cv {
+            out.push(Figure {
+                key: key("ideal_recommended_estimated_blur_cv_over_bicubic"),
                 value: f / r.bicubic,
             });
         }
@@ -711,7 +776,9 @@ pub fn tables(gen_dir: &Path, out_md: &Path) -> Result<(String, Vec<Figure>), St
          Set 2 also shows the recommended reconstruction with per-frame blur fields estimated from the frames \
          (`ReconstructionConfig::blur_field`, `srrecon::blur_field`: each frame's blur relative to the others, around the mid-range PSF) \
          and, as oracles, given the known fields' relative part (each frame's blur variance minus the frames' mean, around the mid-range PSF: \
-         the best the estimator can find) and the known blur fields themselves (`srrecon::FrameInputs::blur_sigma`).\n\n",
+         the best the estimator can find) and the known blur fields themselves (`srrecon::FrameInputs::blur_sigma`). \
+         \"Cross-validated c_λ\": the same reconstruction with the BTV constant chosen per burst by 4-fold cross-validation over the frames \
+         (`MapConfig::cross_validation`, the CLI's `--cross-validate`; about 15 times the time here; the chosen c_λ in brackets, the default is 0.2).\n\n",
         manifest.levels.first().map_or("?", |l| l.scene.as_str()),
         HR_DIM.1,
         HR_DIM.0

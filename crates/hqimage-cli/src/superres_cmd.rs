@@ -10,7 +10,9 @@
 //! is the thesis's unregularised robust L1 reconstruction after Farsiu et al. (its
 //! Table 3.3 setting), which amplifies noise on noisy bursts. The imaging model's PSF
 //! is a Gaussian of `--psf SIGMA` HR pixels (default 1); `--blur-field` estimates how
-//! each frame's blur varies around it over the image (`srrecon::blur_field`).
+//! each frame's blur varies around it over the image (`srrecon::blur_field`);
+//! `--cross-validate` chooses the map solver's regularisation weight per burst by
+//! cross-validation over the frames (`srrecon::map`, 4–16 times the time).
 //!
 //! Colour: by default the luma (BT.601 Y) is reconstructed with the multi-frame method
 //! and the chroma (Cb, Cr) of the reference frame is up-scaled bicubically, since the
@@ -27,7 +29,7 @@ use imaging::{ColorImage, Image, Model};
 use ndarray::{Array3, Axis};
 use register::Method;
 use srrecon::blur_field::BlurFieldConfig;
-use srrecon::map::{MapConfig, NoiseLevel};
+use srrecon::map::{CrossValidation, MapConfig, NoiseLevel};
 use srrecon::psf::Psf;
 use srrecon::{Pipeline, PipelineConfig, PipelineOutput, Solver};
 
@@ -91,6 +93,10 @@ pub struct SuperresArgs {
     /// differently: focus breathing, lens softness towards the corners).
     #[arg(long)]
     pub blur_field: bool,
+    /// Choose the map solver's regularisation weight by cross-validation over the
+    /// frames (better on most bursts, 4-16 times slower).
+    #[arg(long)]
+    pub cross_validate: bool,
     /// Channels of a colour burst to reconstruct with the multi-frame method.
     #[arg(long, value_enum, default_value = "luma")]
     pub channels: Channels,
@@ -182,6 +188,11 @@ pub fn run(args: &SuperresArgs) -> CliResult<()> {
             return Err(CliError::Usage("--noise applies to --solver map only".into()));
         }
     }
+    if args.cross_validate && args.solver != SolverChoice::Map {
+        return Err(CliError::Usage(
+            "--cross-validate applies to --solver map only".into(),
+        ));
+    }
     if !(args.psf_sigma.is_finite() && args.psf_sigma > 0.0) {
         return Err(CliError::Usage(format!(
             "--psf {} must be finite and > 0",
@@ -221,6 +232,7 @@ pub fn run(args: &SuperresArgs) -> CliResult<()> {
             if let Some(n) = args.noise {
                 m.noise = NoiseLevel::Known(n);
             }
+            m.cross_validation = args.cross_validate.then(CrossValidation::default);
             Solver::Map(m)
         }
     };
@@ -299,6 +311,12 @@ pub fn run(args: &SuperresArgs) -> CliResult<()> {
         let map = luma.reconstruction.solve.map.map(|m| {
             serde_json::json!({
                 "noise_sigma": m.noise_sigma,
+                "btv_constant": m.btv_constant,
+                "cross_validation": m.cross_validation.map(|c| serde_json::json!({
+                    "folds": c.folds,
+                    "trials": c.trials,
+                    "score": c.score,
+                })),
                 "btv_weight": m.btv_weight,
                 "tikhonov_weight": m.tikhonov_weight,
                 "edge_epsilon": m.edge_epsilon,

@@ -84,6 +84,7 @@ fn superres_thesis_l1_and_known_noise() {
         &["--solver", "l1"][..],
         &["--noise", "2"][..],
         &["--psf", "0.8", "--blur-field"][..],
+        &["--cross-validate"][..],
     ] {
         let out = d.join("hr.png");
         let o = bin()
@@ -100,6 +101,11 @@ fn superres_thesis_l1_and_known_noise() {
         let v: serde_json::Value = serde_json::from_slice(&o.stdout).expect("one JSON object");
         if extra[0] == "--noise" {
             assert_eq!(v["regularization"]["noise_sigma"], 2.0);
+        } else if extra[0] == "--cross-validate" {
+            let r = &v["regularization"];
+            assert_eq!(r["cross_validation"]["folds"], 4, "{r}");
+            assert!(r["cross_validation"]["trials"].as_u64().is_some_and(|t| t >= 3));
+            assert!(r["btv_constant"].as_f64().is_some_and(|c| c > 0.0));
         } else if extra[0] == "--psf" {
             for f in v["frames"].as_array().unwrap() {
                 let r = f["blur_sigma_range"].as_array().expect("blur range per frame");
@@ -140,6 +146,10 @@ fn superres_bad_usage_exits_2() {
     assert_eq!(run(&["--scale", "2", "--reference", "9"]), Some(2));
     assert_eq!(run(&["--scale", "2", "--noise", "-1"]), Some(2));
     assert_eq!(run(&["--scale", "2", "--solver", "l1", "--noise", "1"]), Some(2));
+    assert_eq!(
+        run(&["--scale", "2", "--solver", "l1", "--cross-validate"]),
+        Some(2)
+    );
     assert_eq!(run(&["--scale", "2", "--solver", "magic"]), Some(2));
     assert_eq!(run(&["--scale", "2", "--psf", "0"]), Some(2));
     assert_eq!(run(&["--scale", "2", "--psf", "nan"]), Some(2));

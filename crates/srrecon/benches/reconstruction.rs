@@ -2,13 +2,16 @@
 //! <= 0.3 s; 8 frames of 512x512 at x2 in <= 5 s, registration included), for the
 //! thesis's default (unregularised robust L1) and for the recommended regularised
 //! reconstruction (`Solver::recommended()`, the CLI's default), and the recommended
-//! reconstruction with blind per-frame blur fields (`ReconstructionConfig::blur_field`).
+//! reconstruction with blind per-frame blur fields (`ReconstructionConfig::blur_field`)
+//! or with its BTV constant cross-validated over the frames
+//! (`MapConfig::cross_validation`).
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use imaging::forward::ForwardModel;
 use imaging::resample::Psf;
 use imaging::scenes::{Scene, render};
 use srrecon::blur_field::BlurFieldConfig;
+use srrecon::map::{CrossValidation, MapConfig};
 use srrecon::operator::OperatorConfig;
 use srrecon::{Pipeline, PipelineConfig, ReconstructionConfig, Solver, reconstruct};
 
@@ -84,6 +87,24 @@ fn bench(c: &mut Criterion) {
             blur_field: Some(BlurFieldConfig::default()),
             ..config(scale, Solver::recommended())
         };
+        g.bench_function(name, |b| {
+            b.iter(|| reconstruct(&frames, &transforms, 0, &cfg).unwrap())
+        });
+    }
+    g.finish();
+
+    // the recommended reconstruction with the BTV constant cross-validated over frames
+    let mut g = c.benchmark_group("reconstruct_true_transforms_cross_validated");
+    g.sample_size(10);
+    for (name, lr, scale) in CASES {
+        let (frames, transforms) = burst(lr, scale);
+        let cfg = config(
+            scale,
+            Solver::Map(MapConfig {
+                cross_validation: Some(CrossValidation::default()),
+                ..Default::default()
+            }),
+        );
         g.bench_function(name, |b| {
             b.iter(|| reconstruct(&frames, &transforms, 0, &cfg).unwrap())
         });

@@ -14,26 +14,17 @@
 //! `1.5 1.5` for the uniform-blur check. Prints `eps_re / eps_re(bicubic)` per burst and
 //! the geometric mean.
 
-use imaging::Image;
+mod support;
+
 use imaging::forward::ForwardModel;
-use imaging::geometry::Transform;
 use imaging::resample::Psf;
-use imaging::scenes::{Scene, render};
+use imaging::scenes::Scene;
 use srrecon::blur_field::BlurFieldConfig;
 use srrecon::operator::OperatorConfig;
 use srrecon::{FrameInputs, ReconstructionConfig, reconstruct_with};
+use support::{eps, simulate};
 
-/// HR border left out of `eps_re`.
-const MARGIN: usize = 8;
-/// HR size of the calibration scenes.
-const HR: (usize, usize) = (240, 240);
 const SCALE: f64 = 1.8;
-
-fn eps(a: &Image, b: &Image) -> f64 {
-    let (h, w) = a.dim();
-    let s = ndarray::s![MARGIN..h - MARGIN, MARGIN..w - MARGIN];
-    imaging::metrics::rmse(a.slice(s), b.slice(s)).unwrap_or(f64::NAN)
-}
 
 fn main() {
     let args: Vec<String> = std::env::args().skip(1).collect();
@@ -52,28 +43,24 @@ fn main() {
     {
         for sigma in [1.0, 6.0] {
             let seed = 7 + i as u64;
-            let hr = render(scene, HR, seed).expect("render");
-            let sim = ForwardModel {
-                frames: 8,
-                scale: SCALE,
-                psf: if lo < hi {
-                    Psf::None
-                } else {
-                    Psf::Gaussian { sigma: lo }
+            let b = simulate(
+                scene,
+                seed,
+                &ForwardModel {
+                    frames: 8,
+                    scale: SCALE,
+                    psf: if lo < hi {
+                        Psf::None
+                    } else {
+                        Psf::Gaussian { sigma: lo }
+                    },
+                    varying_blur: (lo < hi).then_some((lo, hi)),
+                    noise_sigma: sigma,
+                    seed: seed + 100,
+                    ..Default::default()
                 },
-                varying_blur: (lo < hi).then_some((lo, hi)),
-                noise_sigma: sigma,
-                seed: seed + 100,
-                ..Default::default()
-            }
-            .simulate(hr.view())
-            .expect("simulate");
-            let hd = srrecon::frames::hr_dim(sim.frames[0].dim(), SCALE).expect("grid");
-            let truth = hr
-                .slice(ndarray::s![..hd.0.min(HR.0), ..hd.1.min(HR.1)])
-                .to_owned();
-            let transforms: Vec<Transform> = sim.truth.iter().map(|t| t.transform).collect();
-            let bic = srrecon::baseline::bicubic(sim.frames[0].view(), SCALE).expect("bicubic");
+            );
+            let bic = srrecon::baseline::bicubic(b.frames[0].view(), SCALE).expect("bicubic");
             let base = ReconstructionConfig {
                 operator: OperatorConfig {
                     scale: SCALE,
@@ -90,9 +77,9 @@ fn main() {
                 })
             })) {
                 let cfg = ReconstructionConfig { blur_field, ..base };
-                let r = reconstruct_with(&sim.frames, &transforms, 0, &FrameInputs::default(), &cfg)
+                let r = reconstruct_with(&b.frames, &b.transforms, 0, &FrameInputs::default(), &cfg)
                     .expect("reconstruct");
-                ratios.push(eps(&r.image, &truth) / eps(&bic, &truth));
+                ratios.push(eps(&r.image, &b.truth) / eps(&bic, &b.truth));
             }
             println!(
                 "{:>8} sigma {sigma}: single PSF {:.4}  estimated fields (tile {}) {}",

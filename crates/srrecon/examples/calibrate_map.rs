@@ -13,33 +13,22 @@
 //! errors; the constants were chosen with the PSF correct (`psf_error` 1), the other
 //! two show the robustness to a wrong PSF.
 
-use imaging::Image;
+mod support;
+
 use imaging::forward::ForwardModel;
 use imaging::resample::Psf;
-use imaging::scenes::{Scene, render};
+use imaging::scenes::Scene;
 use ndarray::Array2;
 use srrecon::baseline::bicubic;
 use srrecon::map::{AUTO_BTV, AUTO_SMOOTHNESS, EDGE_SCALE, MapConfig, Weights, map};
 use srrecon::operator::{Operator, OperatorConfig};
 use srrecon::system::System;
-
-/// HR border left out of `eps_re`.
-const MARGIN: usize = 8;
-/// HR size of the calibration scenes.
-const HR: (usize, usize) = (240, 240);
+use support::{Burst, eps, simulate};
 
 struct Case {
-    truth: Image,
-    frames: Vec<Image>,
-    transforms: Vec<imaging::Transform>,
+    burst: Burst,
     scale: f64,
     psf: Psf,
-}
-
-fn eps(a: &Image, b: &Image) -> f64 {
-    let (h, w) = a.dim();
-    let s = ndarray::s![MARGIN..h - MARGIN, MARGIN..w - MARGIN];
-    imaging::metrics::rmse(a.slice(s), b.slice(s)).unwrap_or(f64::NAN)
 }
 
 #[allow(clippy::too_many_arguments)]
@@ -52,24 +41,16 @@ fn case(
     seed: u64,
     psf_error: f64,
 ) -> Case {
-    let hr = render(scene, HR, seed).expect("render");
-    let sim = ForwardModel {
+    let model = ForwardModel {
         frames,
         scale,
         psf: Psf::Gaussian { sigma: psf_sigma },
         noise_sigma: sigma,
         seed: seed + 100,
         ..Default::default()
-    }
-    .simulate(hr.view())
-    .expect("simulate");
-    let hd = srrecon::frames::hr_dim(sim.frames[0].dim(), scale).expect("grid");
+    };
     Case {
-        truth: hr
-            .slice(ndarray::s![..hd.0.min(HR.0), ..hd.1.min(HR.1)])
-            .to_owned(),
-        frames: sim.frames,
-        transforms: sim.truth.iter().map(|t| t.transform).collect(),
+        burst: simulate(scene, seed, &model),
         scale,
         psf: Psf::Gaussian {
             sigma: psf_sigma * psf_error,
@@ -110,14 +91,14 @@ fn main() {
                         psf: c.psf,
                         ..Default::default()
                     };
-                    let dims: Vec<_> = c.frames.iter().map(|f| f.dim()).collect();
-                    let op =
-                        Operator::new(c.frames[0].dim(), &dims, &c.transforms, None, &cfg).expect("operator");
+                    let dims: Vec<_> = c.burst.frames.iter().map(|f| f.dim()).collect();
+                    let op = Operator::new(c.burst.frames[0].dim(), &dims, &c.burst.transforms, None, &cfg)
+                        .expect("operator");
                     let w: Vec<Array2<f32>> = (0..dims.len())
                         .map(|k| op.support(k).unwrap_or_else(|| Array2::zeros(dims[k])))
                         .collect();
-                    let sys = System::new(&op, &c.frames, &w).expect("system");
-                    let bic = bicubic(c.frames[0].view(), c.scale).expect("bicubic");
+                    let sys = System::new(&op, &c.burst.frames, &w).expect("system");
+                    let bic = bicubic(c.burst.frames[0].view(), c.scale).expect("bicubic");
                     let mcfg = MapConfig {
                         weights: Weights::Auto {
                             btv: cl,
@@ -127,7 +108,7 @@ fn main() {
                         ..Default::default()
                     };
                     let (x, _) = map(&sys, bic.view(), &mcfg).expect("map");
-                    log_sum += (eps(&x, &c.truth) / eps(&bic, &c.truth)).ln();
+                    log_sum += (eps(&x, &c.burst.truth) / eps(&bic, &c.burst.truth)).ln();
                 }
                 println!(
                     "c_btv {cl:.3}  c_smooth {cm:.4}  kappa {kappa:.2}: geometric-mean ratio to bicubic {:.4} over {} bursts",

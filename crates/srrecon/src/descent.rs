@@ -51,7 +51,7 @@ pub(crate) enum Penalty {
 
 impl Penalty {
     #[inline]
-    fn value(self, t: f32) -> f32 {
+    pub(crate) fn value(self, t: f32) -> f32 {
         match self {
             Penalty::Quadratic => 0.5 * t * t,
             Penalty::Huber(d) => {

@@ -36,6 +36,11 @@
 //!   `eps_re` to 0.55–0.71x bicubic on set 1, 0.64–0.74x on set 2 (0.57–0.70x given the
 //!   blur fields) and 0.59–0.84x on set 3, against 0.66–0.76x, 0.74–0.78x and
 //!   0.80–0.86x for the unregularised default (`docs/results/superres.md`).
+//!   Optionally ([`map::MapConfig::cross_validation`], CLI `--cross-validate`) the BTV
+//!   constant is chosen per burst by K-fold cross-validation over the frames, which
+//!   adapts the regularisation to the scene (geometric-mean ratio to bicubic 0.614 →
+//!   0.598 on 24 bursts of other scenes, `examples/cross_validation.rs`) at 4–16
+//!   times the time (on large bursts it cross-validates on a window).
 //! - Optional per-frame spatially varying blur ([`psf::VaryingBlur`],
 //!   [`operator::Operator::set_blur_field`]; one blur stack shared by the burst),
 //!   either known ([`FrameInputs::blur_sigma`]) or estimated blindly from the frames
@@ -106,6 +111,7 @@ pub mod robust;
 pub mod single;
 mod spectral;
 pub mod system;
+mod window;
 
 pub use error::{Error, Result};
 pub use pipeline::{FrameDiagnostics, Pipeline, PipelineConfig, PipelineOutput, Registrar};

@@ -53,6 +53,32 @@
 //! the optimum moves to `c_λ` ≈ 0.3–0.4, `c_μ` ≈ 0.01, 1.2 % better there and 1 % worse
 //! with the correct PSF; the defaults assume the model the caller gives is right.)
 //!
+//! # Cross-validated weight (optional)
+//!
+//! The calibrated `c_λ` is a compromise over scenes: the best constant of a given
+//! burst lies anywhere between about half and twice it (fine periodic texture wants
+//! more smoothing, foliage and clean edges less). With
+//! [`MapConfig::cross_validation`] set, `c_λ` is chosen per burst by K-fold
+//! cross-validation over the frames: the frames with data are dealt into `K` groups;
+//! for a trial `c_λ`, each group is predicted (`H_k x̂_{-g}`) from the reconstruction
+//! of the other groups (same `σ̂`, prior scales from the same pilot, so only the data
+//! change), and the score is the mean data penalty `ρ_δ` of those predictions per
+//! weighted LR pixel. The search walks in steps of [`CrossValidation::step`] from the
+//! given `c_λ` downhill until the score rises, then takes the vertex of the parabola
+//! (in `log c_λ`) through the best trial and its neighbours; the full burst is solved
+//! once more at that value. Because the prior is fixed and the likelihood grows with
+//! the frames, `c_λ` in the empirical-Bayes law above does not depend on the number of
+//! frames, so the value chosen on `K - 1` groups carries over to all of them. The cost
+//! is about `K` solves per trial (3–6 trials). [`crate::reconstruct_with`] bounds it on
+//! large bursts by cross-validating on a centred window of at most
+//! [`CrossValidation::max_pixels`] HR pixels and solving the whole burst once with the
+//! constant chosen there. Measured on scenes that are not the thesis's
+//! (`examples/cross_validation.rs`, 24 bursts of about 240 x 240 HR pixels) it lowers
+//! the geometric-mean error relative to bicubic from 0.614 to 0.598 (0.604 choosing on
+//! a 128 x 128 window), at about 15 times the time of one solve
+//! (`cargo bench -p srrecon`: 1.9 s instead of 0.12 s for 8 frames of 128 x 96 at
+//! x2.2; 10 s instead of 2.6 s for 8 frames of 512 x 512 at x2, with the window).
+//!
 //! # Solver
 //!
 //! Nonlinear conjugate gradients (Polak–Ribière+) with the closed-form step that
@@ -84,7 +110,7 @@
 //! ```
 
 use imaging::Image;
-use ndarray::ArrayView2;
+use ndarray::{ArrayView2, Zip};
 
 use crate::descent::{Descent, Penalty, StepRule, Terms, minimise};
 use crate::error::{Error, Result};
@@ -168,6 +194,52 @@ pub const AUTO_SMOOTHNESS: f64 = 0.005;
 /// Default edge scale `κ` of [`MapConfig::edge`].
 pub const EDGE_SCALE: f64 = 2.0;
 
+/// How [`map`] chooses `c_λ` by K-fold cross-validation over the frames (module docs).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CrossValidation {
+    /// Number of folds `K` (>= 2): the frames that carry data weight are dealt into
+    /// `K` groups in index order (frame `i` of them to group `i mod K`); each group is
+    /// predicted from a reconstruction without it. At most one fold per usable frame.
+    /// Default 4.
+    pub folds: usize,
+    /// Factor between successive trial values of `c_λ` (> 1). Default 2.
+    pub step: f64,
+    /// Most trial values (>= 3). Default 6.
+    pub max_trials: usize,
+    /// Smallest and largest `c_λ` tried (0 < min < max). Default 0.01 and 10.
+    pub range: (f64, f64),
+    /// [`crate::reconstruct_with`] (and the pipeline) cross-validate on a centred
+    /// window of the burst of at most this many HR pixels (`None`: the whole burst),
+    /// so that the cost stays bounded on large frames; the chosen `c_λ` then serves
+    /// the whole burst. [`map`] itself always uses the system it is given. Default
+    /// 65536 (256 x 256).
+    pub max_pixels: Option<usize>,
+}
+
+impl Default for CrossValidation {
+    fn default() -> Self {
+        Self {
+            folds: 4,
+            step: 2.0,
+            max_trials: 6,
+            range: (0.01, 10.0),
+            max_pixels: Some(1 << 16),
+        }
+    }
+}
+
+/// What the cross-validation of [`map`] found.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct CrossValidationReport {
+    /// Trial values of `c_λ` evaluated.
+    pub trials: usize,
+    /// Folds used.
+    pub folds: usize,
+    /// Mean held-out data penalty per weighted LR pixel at the best trial (grey
+    /// levels² for the quadratic data term).
+    pub score: f64,
+}
+
 /// Parameters of [`map`].
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct MapConfig {
@@ -181,6 +253,11 @@ pub struct MapConfig {
     pub min_sigma: f64,
     /// Prior weights. Default: automatic ([`Weights::Auto`]).
     pub weights: Weights,
+    /// Choose `c_λ` of [`Weights::Auto`] by cross-validation over the frames instead
+    /// of using it as given (module docs, "Cross-validated weight"); the given `c_λ`
+    /// is where the search starts. Default `None` (one solve; cross-validation costs
+    /// about `folds` solves per trial).
+    pub cross_validation: Option<CrossValidation>,
     /// BTV window half-size `P`, HR pixels. Default 2.
     pub window: usize,
     /// BTV spatial decay `α` in (0, 1]. Default 0.7.
@@ -208,6 +285,7 @@ impl Default for MapConfig {
             noise: NoiseLevel::default(),
             min_sigma: 1.0 / 12f64.sqrt(),
             weights: Weights::default(),
+            cross_validation: None,
             window: 2,
             decay: 0.7,
             edge: EDGE_SCALE,
@@ -232,6 +310,12 @@ pub struct MapReport {
     pub prior_scale: f64,
     /// Prior variance `v̂` (mean squared nearest difference of the initial estimate).
     pub prior_variance: f64,
+    /// `c_λ` behind `λ` (the given one, or the cross-validated choice); 0 for
+    /// [`Weights::Fixed`].
+    pub btv_constant: f64,
+    /// The cross-validation, when [`MapConfig::cross_validation`] is set and at least
+    /// two frames carry data weight.
+    pub cross_validation: Option<CrossValidationReport>,
     /// BTV weight `λ`.
     pub btv_weight: f64,
     /// Tikhonov weight `μ`.
@@ -242,12 +326,16 @@ pub struct MapReport {
     pub huber_delta: Option<f64>,
 }
 
+/// Smallest [`CrossValidation::max_pixels`]: a window needs enough pixels for the
+/// prior statistics and several held-out LR pixels per frame.
+const MIN_WINDOW_PIXELS: usize = 1024;
+
 /// Smallest prior scale / variance used (grey levels, grey levels²), so that a flat
 /// initial estimate does not give an infinite weight.
 const MIN_PRIOR_SCALE: f64 = 1e-3;
 
 impl MapConfig {
-    fn check(&self) -> Result<()> {
+    pub(crate) fn check(&self) -> Result<()> {
         let bad = |name, value: f64, reason| Err(Error::InvalidParameter { name, value, reason });
         if self.iterations == 0 {
             return bad("iterations", 0.0, "must be >= 1");
@@ -292,6 +380,44 @@ impl MapConfig {
         {
             return bad("noise sigma", s, "must be finite and >= 0");
         }
+        if let Some(cv) = &self.cross_validation {
+            if !auto {
+                return bad(
+                    "cross-validation",
+                    0.0,
+                    "needs automatic weights (Weights::Auto), not fixed ones",
+                );
+            }
+            if cv.folds < 2 {
+                return bad("cross-validation folds", cv.folds as f64, "must be >= 2");
+            }
+            if cv.max_trials < 3 {
+                return bad("cross-validation trials", cv.max_trials as f64, "must be >= 3");
+            }
+            if !(cv.step.is_finite() && cv.step > 1.0) {
+                return bad("cross-validation step", cv.step, "must be finite and > 1");
+            }
+            let (lo, hi) = cv.range;
+            if !(lo.is_finite() && hi.is_finite() && lo > 0.0 && lo < hi) {
+                return bad(
+                    "cross-validation range",
+                    lo,
+                    "must satisfy 0 < min < max (finite)",
+                );
+            }
+            if !(lo..=hi).contains(&b) {
+                return bad("btv weight", b, "must lie inside the cross-validation range");
+            }
+            if let Some(n) = cv.max_pixels
+                && n < MIN_WINDOW_PIXELS
+            {
+                return bad(
+                    "cross-validation max_pixels",
+                    n as f64,
+                    "must be at least 1024 (32 x 32 HR pixels)",
+                );
+            }
+        }
         Ok(())
     }
 }
@@ -319,6 +445,30 @@ pub fn map(system: &System<'_>, x0: ArrayView2<'_, f32>, config: &MapConfig) -> 
     config.check()?;
     check_x0(system, x0)?;
     let sigma = noise_sigma(system, &config.noise)?.max(config.min_sigma);
+    let (weights, cv) = match (config.weights, &config.cross_validation) {
+        (Weights::Auto { btv, smoothness }, Some(cv)) => {
+            let (c, report) = cross_validate(system, x0, sigma, btv, smoothness, cv, config)?;
+            (Weights::Auto { btv: c, smoothness }, report)
+        }
+        (w, _) => (w, None),
+    };
+    let (x, mut report) = solve(system, x0, x0.to_owned(), sigma, weights, config)?;
+    if let Some(m) = report.map.as_mut() {
+        m.cross_validation = cv;
+    }
+    Ok((x, report))
+}
+
+/// One MAP solve from `start`, with the prior scales, the preconditioner's curvature
+/// and `λ`, `μ` taken from `pilot`.
+fn solve(
+    system: &System<'_>,
+    pilot: ArrayView2<'_, f32>,
+    start: Image,
+    sigma: f64,
+    weights: Weights,
+    config: &MapConfig,
+) -> Result<(Image, SolveReport)> {
     let (h, w) = system.operator.hr_dim();
     let n = (h * w) as f64;
     let total_weight: f64 = system
@@ -336,23 +486,21 @@ pub fn map(system: &System<'_>, x0: ArrayView2<'_, f32>, config: &MapConfig) -> 
         decay: config.decay,
         epsilon: config.edge * sigma / a.sqrt(),
     };
-    let prior_scale = btv_mean_abs_difference(x0, &btv);
-    let prior_variance = tikhonov_energy(x0) / (2.0 * n);
-    let (lambda, mu) = match config.weights {
+    let prior_scale = btv_mean_abs_difference(pilot, &btv);
+    let prior_variance = tikhonov_energy(pilot) / (2.0 * n);
+    let (lambda, mu, btv_constant) = match weights {
         Weights::Auto {
             btv: cl,
             smoothness: cm,
         } => (
             cl * sigma * sigma / (btv.pair_weight() * prior_scale.max(MIN_PRIOR_SCALE)),
             cm * sigma * sigma / prior_variance.max(MIN_PRIOR_SCALE),
+            cl,
         ),
-        Weights::Fixed { btv, tikhonov } => (btv, tikhonov),
+        Weights::Fixed { btv, tikhonov } => (btv, tikhonov, 0.0),
     };
     btv.weight = lambda;
-    let (data, huber_delta) = match config.data {
-        DataTerm::Quadratic => (Penalty::Quadratic, None),
-        DataTerm::Huber { k } => (Penalty::Huber((k * sigma) as f32), Some(k * sigma)),
-    };
+    let (data, huber_delta) = data_penalty(config.data, sigma);
     let terms = Terms {
         data,
         btv: Some(btv),
@@ -361,7 +509,7 @@ pub fn map(system: &System<'_>, x0: ArrayView2<'_, f32>, config: &MapConfig) -> 
     let precondition = config.precondition.then(|| {
         let model = SpectralModel {
             samples_per_pixel: a,
-            prior: lambda * btv_mean_curvature(x0, &btv),
+            prior: lambda * btv_mean_curvature(pilot, &btv),
             window: btv.window,
             decay: btv.decay,
             tikhonov: mu,
@@ -381,16 +529,215 @@ pub fn map(system: &System<'_>, x0: ArrayView2<'_, f32>, config: &MapConfig) -> 
         step: StepRule::Majorize,
         reuse_step: false,
     };
-    let (x, _, mut report) = minimise(system, x0.to_owned(), &terms, &how, precondition.as_ref());
+    let (x, _, mut report) = minimise(system, start, &terms, &how, precondition.as_ref());
     report.map = Some(MapReport {
         noise_sigma: sigma,
         samples_per_pixel: a,
         prior_scale,
         prior_variance,
+        btv_constant,
+        cross_validation: None,
         btv_weight: lambda,
         tikhonov_weight: mu,
         edge_epsilon: btv.epsilon,
         huber_delta,
     });
     Ok((x, report))
+}
+
+/// The data penalty and its Huber threshold (grey levels) at noise level `sigma`.
+fn data_penalty(data: DataTerm, sigma: f64) -> (Penalty, Option<f64>) {
+    match data {
+        DataTerm::Quadratic => (Penalty::Quadratic, None),
+        DataTerm::Huber { k } => (Penalty::Huber((k * sigma) as f32), Some(k * sigma)),
+    }
+}
+
+/// Chooses `c_λ` by K-fold cross-validation over the frames (module docs): returns
+/// the choice and the report, or `start` and `None` when fewer than two frames carry
+/// data weight.
+fn cross_validate(
+    system: &System<'_>,
+    pilot: ArrayView2<'_, f32>,
+    sigma: f64,
+    start: f64,
+    smoothness: f64,
+    cv: &CrossValidation,
+    config: &MapConfig,
+) -> Result<(f64, Option<CrossValidationReport>)> {
+    let active: Vec<usize> = (0..system.weights.len())
+        .filter(|&k| system.weights[k].iter().any(|&v| v > 0.0))
+        .collect();
+    let folds = cv.folds.min(active.len());
+    if folds < 2 {
+        return Ok((start, None));
+    }
+    let held_out = |f: usize| active.iter().skip(f).step_by(folds).copied();
+    let (penalty, _) = data_penalty(config.data, sigma);
+    let score = |log_c: f64| -> Result<f64> {
+        let c = log_c.exp();
+        let (mut loss, mut weight) = (0.0f64, 0.0f64);
+        for f in 0..folds {
+            // the fold's own operator: held-out frames cost nothing in its solve
+            let keep: Vec<usize> = (0..system.weights.len())
+                .filter(|k| !held_out(f).any(|h| h == *k))
+                .collect();
+            let operator = system.operator.subset(&keep)?;
+            let frames: Vec<Image> = keep.iter().map(|&k| system.frames[k].clone()).collect();
+            let weights: Vec<_> = keep.iter().map(|&k| system.weights[k].clone()).collect();
+            let fold = System {
+                operator: &operator,
+                frames: &frames,
+                weights: &weights,
+            };
+            let weights = Weights::Auto { btv: c, smoothness };
+            // every fold starts from the pilot: a warm start from another trial's
+            // solution meets the relative tolerance later, not sooner
+            let (x, _) = solve(&fold, pilot, pilot.to_owned(), sigma, weights, config)?;
+            for k in held_out(f) {
+                let predicted = system.operator.forward_frame(k, x.view())?;
+                Zip::from(&predicted)
+                    .and(&system.frames[k])
+                    .and(&system.weights[k])
+                    .for_each(|p, y, w| {
+                        loss += (*w * penalty.value(p - y)) as f64;
+                        weight += *w as f64;
+                    });
+            }
+        }
+        Ok(if weight > 0.0 && loss.is_finite() {
+            loss / weight
+        } else {
+            f64::INFINITY
+        })
+    };
+    let (lo, hi) = (cv.range.0.ln(), cv.range.1.ln());
+    let step = cv.step.ln();
+    let search = line_search_log(start.ln(), step, (lo, hi), cv.max_trials, &score)?;
+    Ok((
+        search.best.exp(),
+        Some(CrossValidationReport {
+            trials: search.trials,
+            folds,
+            score: search.score,
+        }),
+    ))
+}
+
+/// The result of [`line_search_log`].
+struct LogSearch {
+    /// Chosen abscissa (log `c_λ`).
+    best: f64,
+    /// Score of the best trial.
+    score: f64,
+    /// Evaluations made.
+    trials: usize,
+}
+
+/// Minimises `f` over `t` in `range` on the grid `t0 + i step`: walks downhill from
+/// `t0` until the score rises (at most `max_trials` evaluations), then refines the
+/// best grid point by the vertex of the parabola through it and its two neighbours.
+fn line_search_log(
+    t0: f64,
+    step: f64,
+    (lo, hi): (f64, f64),
+    max_trials: usize,
+    f: &dyn Fn(f64) -> Result<f64>,
+) -> Result<LogSearch> {
+    let mut tried: Vec<(f64, f64)> = Vec::new();
+    let eval = |t: f64, tried: &mut Vec<(f64, f64)>| -> Result<f64> {
+        let v = f(t)?;
+        tried.push((t, v));
+        Ok(v)
+    };
+    let inside = |t: f64| t >= lo - 1e-9 && t <= hi + 1e-9;
+    let f0 = eval(t0, &mut tried)?;
+    let mut best = (t0, f0);
+    // the first direction that improves: up, then down
+    let mut direction = 0.0;
+    for dir in [1.0, -1.0] {
+        let t = t0 + dir * step;
+        if !inside(t) || tried.len() >= max_trials {
+            continue;
+        }
+        let v = eval(t, &mut tried)?;
+        if v < best.1 {
+            best = (t, v);
+            direction = dir;
+            break;
+        }
+    }
+    if direction != 0.0 {
+        loop {
+            let t = best.0 + direction * step;
+            if !inside(t) || tried.len() >= max_trials {
+                break;
+            }
+            let v = eval(t, &mut tried)?;
+            if v < best.1 {
+                best = (t, v);
+            } else {
+                break;
+            }
+        }
+    }
+    let trials = tried.len();
+    let near = |t: f64| {
+        tried
+            .iter()
+            .find(|(u, _)| (u - t).abs() < 1e-6 * step)
+            .map(|&(_, v)| v)
+    };
+    let mut t_best = best.0;
+    if let (Some(below), Some(above)) = (near(best.0 - step), near(best.0 + step)) {
+        let curvature = below - 2.0 * best.1 + above;
+        if curvature > 0.0 && curvature.is_finite() {
+            let offset = 0.5 * step * (below - above) / curvature;
+            t_best += offset.clamp(-0.5 * step, 0.5 * step);
+        }
+    }
+    Ok(LogSearch {
+        best: t_best.clamp(lo, hi),
+        score: best.1,
+        trials,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn run(t0: f64, f: impl Fn(f64) -> f64, range: (f64, f64), max_trials: usize) -> LogSearch {
+        let g = |t: f64| Ok(f(t));
+        line_search_log(t0, 1.0, range, max_trials, &g).unwrap()
+    }
+
+    #[test]
+    fn log_search_finds_the_vertex_of_a_parabola() {
+        // the parabola through three grid points is exact for a quadratic
+        for centre in [0.3, -0.4, 2.6, -3.2] {
+            let s = run(0.0, |t| (t - centre) * (t - centre) + 1.0, (-10.0, 10.0), 10);
+            assert!((s.best - centre).abs() < 1e-9, "{centre}: {}", s.best);
+            assert!(s.trials >= 3 && s.trials <= 7, "{}", s.trials);
+        }
+    }
+
+    #[test]
+    fn log_search_respects_its_budget_and_range() {
+        // still descending when the budget runs out: the best trial, unrefined
+        let s = run(0.0, |t| -t, (-10.0, 10.0), 4);
+        assert_eq!(s.trials, 4);
+        assert!((s.best - 3.0).abs() < 1e-12);
+        // the minimum lies beyond the range: stop at its end
+        let s = run(0.0, |t| (t - 5.0).powi(2), (-1.0, 2.0), 10);
+        assert!((s.best - 2.0).abs() < 1e-12, "{}", s.best);
+        // a failed evaluation (infinite score) is never chosen
+        let s = run(
+            0.0,
+            |t| if t > 0.5 { f64::INFINITY } else { (t + 1.2).powi(2) },
+            (-5.0, 5.0),
+            10,
+        );
+        assert!((s.best + 1.2).abs() < 1e-9, "{}", s.best);
+    }
 }

@@ -253,6 +253,33 @@ impl Operator {
         self.frames.is_empty()
     }
 
+    /// The operator of the frames `keep` alone (in that order), with everything else
+    /// (grid, PSF, gains, blur fields, blur stack) unchanged: `subset(keep).forward(x)`
+    /// is `forward(x)` restricted to `keep`. Errors for an empty list or an index out
+    /// of range.
+    pub fn subset(&self, keep: &[usize]) -> Result<Operator> {
+        if keep.is_empty() {
+            return Err(Error::NoFrames);
+        }
+        let frames = keep
+            .iter()
+            .map(|&k| {
+                self.frames.get(k).cloned().ok_or(Error::InvalidParameter {
+                    name: "frame index",
+                    value: k as f64,
+                    reason: "out of range",
+                })
+            })
+            .collect::<Result<Vec<_>>>()?;
+        Ok(Operator {
+            frames,
+            kernel: self.kernel.clone(),
+            ladder: self.ladder.clone(),
+            ladder_sigmas: self.ladder_sigmas.clone(),
+            ..*self
+        })
+    }
+
     /// Size (rows, cols) of frame `k`, `None` if out of range.
     pub fn frame_dim(&self, k: usize) -> Option<(usize, usize)> {
         self.frames.get(k).map(|f| f.dim)

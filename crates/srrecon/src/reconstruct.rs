@@ -9,13 +9,15 @@ use ndarray::Array2;
 use crate::baseline::bicubic;
 use crate::blur_field::{BlurFieldConfig, estimate_blur_fields, gaussian_sigma};
 use crate::error::{Error, Result};
+use crate::frames::hr_dim;
 use crate::frames::validate_frames;
 use crate::illumination::{IlluminationConfig, estimate_gain};
 use crate::least_squares::{LeastSquaresConfig, SolveReport, least_squares};
-use crate::map::{MapConfig, map};
+use crate::map::{AUTO_SMOOTHNESS, CrossValidation, CrossValidationReport, MapConfig, Weights, map};
 use crate::operator::{Operator, OperatorConfig};
 use crate::robust::{RobustConfig, robust};
 use crate::system::System;
+use crate::window::{crop_hr, window};
 
 /// The reconstruction algorithm.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -327,7 +329,7 @@ pub fn reconstruct_with(
             .map(|(s, r)| s.mapv(|v| v * r.weight as f32))
             .collect()
     };
-    let solve = |op: &Operator, reports: &[FrameReport]| -> Result<(Image, SolveReport)> {
+    let solve = |op: &Operator, reports: &[FrameReport], solver: &Solver| -> Result<(Image, SolveReport)> {
         if reports.iter().all(|r| r.weight == 0.0) {
             return Err(Error::NoUsableFrames(
                 "every frame was dropped (overlap or registration)",
@@ -335,14 +337,46 @@ pub fn reconstruct_with(
         }
         let weights = data_weights(reports);
         let system = System::new(op, frames, &weights)?;
-        match &config.solver {
+        match solver {
             Solver::LeastSquares(c) => least_squares(&system, x0.view(), c),
             Solver::Robust(c) => robust(&system, x0.view(), c),
             Solver::Map(c) => map(&system, x0.view(), c),
         }
     };
-    let (mut x, mut report) = solve(&op, &reports)?;
+    let windowed = windowed_cross_validation(frames, transforms, reference, inputs, config, &reports)?;
+    let first = windowed.as_ref().map_or(config.solver, |(s, _)| *s);
+    let (mut x, mut report) = solve(&op, &reports, &first)?;
     let mut passes = 1;
+    // Later passes keep a cross-validated c_λ: blur fields are fitted to every frame
+    // and re-weighting follows the residuals of all of them, so a held-out frame would
+    // no longer be independent of the model it is predicted with.
+    let cross_validation = windowed
+        .map(|(_, r)| r)
+        .or(report.map.and_then(|m| m.cross_validation));
+    if let Some(m) = report.map.as_mut() {
+        m.cross_validation = cross_validation;
+    }
+    let later = match (&first, report.map) {
+        (Solver::Map(c), Some(m)) if c.cross_validation.is_some() => Solver::Map(MapConfig {
+            weights: Weights::Auto {
+                btv: m.btv_constant,
+                smoothness: match c.weights {
+                    Weights::Auto { smoothness, .. } => smoothness,
+                    Weights::Fixed { .. } => AUTO_SMOOTHNESS,
+                },
+            },
+            cross_validation: None,
+            ..*c
+        }),
+        (solver, _) => *solver,
+    };
+    let solve_again = |op: &Operator, reports: &[FrameReport]| -> Result<(Image, SolveReport)> {
+        let (x, mut report) = solve(op, reports, &later)?;
+        if let Some(m) = report.map.as_mut() {
+            m.cross_validation = cross_validation;
+        }
+        Ok((x, report))
+    };
     if let Some(bcfg) = &config.blur_field
         && inputs.blur_sigma.is_none()
     {
@@ -373,7 +407,7 @@ pub fn reconstruct_with(
             for (rep, f) in reports.iter_mut().zip(&fields) {
                 rep.blur_sigma_range = Some(value_range(f));
             }
-            (x, report) = solve(&op, &reports)?;
+            (x, report) = solve_again(&op, &reports)?;
             passes += 1;
         }
     }
@@ -429,7 +463,7 @@ pub fn reconstruct_with(
             }
         }
         if changed {
-            (x, report) = solve(&op, &reports)?;
+            (x, report) = solve_again(&op, &reports)?;
             passes += 1;
             residuals = rms(&x);
         }
@@ -443,6 +477,88 @@ pub fn reconstruct_with(
         solve: report,
         passes,
     })
+}
+
+/// Frames of a cross-validation window are cropped to the window's image plus this
+/// many LR pixels (interpolation and PSF support; partly covered pixels get partial
+/// weight anyway).
+const WINDOW_MARGIN: usize = 2;
+
+/// With [`CrossValidation::max_pixels`] below the HR grid's size: chooses `c_λ` by
+/// cross-validation on a centred window of the burst ([`crate::window`]) and returns
+/// the MAP solver with that constant and the window's report. `None` when the whole
+/// burst is to be cross-validated (or the solver does not cross-validate).
+fn windowed_cross_validation(
+    frames: &[Image],
+    transforms: &[Transform],
+    reference: usize,
+    inputs: &FrameInputs<'_>,
+    config: &ReconstructionConfig,
+    reports: &[FrameReport],
+) -> Result<Option<(Solver, CrossValidationReport)>> {
+    let Solver::Map(m) = &config.solver else {
+        return Ok(None);
+    };
+    let (Some(cv), Weights::Auto { smoothness, .. }) = (m.cross_validation, m.weights) else {
+        return Ok(None);
+    };
+    let Some(max_pixels) = cv.max_pixels else {
+        return Ok(None);
+    };
+    m.check()?;
+    let scale = config.operator.scale;
+    let (hh, hw) = hr_dim(frames[reference].dim(), scale)?;
+    if hh * hw <= max_pixels {
+        return Ok(None);
+    }
+    // a square window of about max_pixels HR pixels (narrower frames: a strip)
+    let (rh, rw) = frames[reference].dim();
+    let rows = (((max_pixels as f64).sqrt() / scale).floor() as usize).clamp(1, rh);
+    let cols = ((max_pixels as f64 / (scale * scale * rows as f64)).floor() as usize).clamp(1, rw);
+    let win = window(frames, transforms, reference, (rows, cols), scale, WINDOW_MARGIN)?;
+    let win_hr = hr_dim(win.frames[win.reference].dim(), scale)?;
+    let prior: Vec<(f64, Option<String>)> = win.kept.iter().map(|&k| (reports[k].weight, None)).collect();
+    let fields: Option<Vec<Option<Image>>> = inputs.blur_sigma.map(|b| {
+        win.kept
+            .iter()
+            .map(|&k| b[k].as_ref().map(|f| crop_hr(f, win.hr_offset, win_hr)))
+            .collect()
+    });
+    let window_inputs = FrameInputs {
+        prior: Some(&prior),
+        blur_sigma: fields.as_deref(),
+    };
+    let window_config = ReconstructionConfig {
+        blur_field: None,
+        solver: Solver::Map(MapConfig {
+            cross_validation: Some(CrossValidation {
+                max_pixels: None,
+                ..cv
+            }),
+            ..*m
+        }),
+        ..*config
+    };
+    let r = reconstruct_with(
+        &win.frames,
+        &win.transforms,
+        win.reference,
+        &window_inputs,
+        &window_config,
+    )?;
+    let Some((chosen, Some(report))) = r.solve.map.map(|mr| (mr.btv_constant, mr.cross_validation)) else {
+        // fewer than two frames with data in the window: cross-validate the whole burst
+        return Ok(None);
+    };
+    let solver = Solver::Map(MapConfig {
+        weights: Weights::Auto {
+            btv: chosen,
+            smoothness,
+        },
+        cross_validation: None,
+        ..*m
+    });
+    Ok(Some((solver, report)))
 }
 
 /// `(min, max)` of an image's values.

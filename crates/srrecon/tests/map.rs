@@ -11,7 +11,7 @@ use imaging::resample::Psf;
 use imaging::scenes::{Scene, render};
 use ndarray::Array2;
 use srrecon::baseline::bicubic;
-use srrecon::map::{DataTerm, MapConfig, NoiseLevel, Weights, map};
+use srrecon::map::{CrossValidation, DataTerm, MapConfig, NoiseLevel, Weights, map};
 use srrecon::noise::{NoiseConfig, estimate_noise};
 use srrecon::operator::{Operator, OperatorConfig};
 use srrecon::robust::RobustConfig;
@@ -333,6 +333,51 @@ fn bad_parameters_and_input_return_typed_errors() {
             },
             ..Default::default()
         },
+        // cross-validation needs automatic weights and a sensible search
+        MapConfig {
+            weights: Weights::Fixed {
+                btv: 0.1,
+                tikhonov: 0.0,
+            },
+            cross_validation: Some(CrossValidation::default()),
+            ..Default::default()
+        },
+        MapConfig {
+            cross_validation: Some(CrossValidation {
+                folds: 1,
+                ..Default::default()
+            }),
+            ..Default::default()
+        },
+        MapConfig {
+            cross_validation: Some(CrossValidation {
+                max_trials: 2,
+                ..Default::default()
+            }),
+            ..Default::default()
+        },
+        MapConfig {
+            cross_validation: Some(CrossValidation {
+                step: 1.0,
+                ..Default::default()
+            }),
+            ..Default::default()
+        },
+        MapConfig {
+            cross_validation: Some(CrossValidation {
+                range: (0.5, 0.1),
+                ..Default::default()
+            }),
+            ..Default::default()
+        },
+        MapConfig {
+            // the start c_btv = 0.2 lies outside the range
+            cross_validation: Some(CrossValidation {
+                range: (1.0, 10.0),
+                ..Default::default()
+            }),
+            ..Default::default()
+        },
     ];
     for cfg in bad {
         assert!(
@@ -367,4 +412,106 @@ fn bad_parameters_and_input_return_typed_errors() {
     ));
     // the thesis's solver stays the default
     assert_eq!(Solver::default(), Solver::Robust(RobustConfig::default()));
+}
+
+#[test]
+fn cross_validation_corrects_a_badly_chosen_constant() {
+    // a scene the constants were not calibrated on; start the search a decade too
+    // low and a decade too high: the held-out frames pull c_btv back towards the
+    // range where the reconstruction is good
+    let b = burst(Scene::Text, 3.0, 9);
+    let bic = bicubic(b.frames[0].view(), SCALE).unwrap();
+    let e_bic = rmse_inner(&bic, &b.truth, MARGIN);
+    let with = |btv: f64, cv: Option<CrossValidation>| {
+        let solver = Solver::Map(MapConfig {
+            weights: Weights::Auto {
+                btv,
+                smoothness: srrecon::map::AUTO_SMOOTHNESS,
+            },
+            cross_validation: cv,
+            ..Default::default()
+        });
+        let rec = reconstruct(&b.frames, &b.transforms, 0, &config(solver)).unwrap();
+        let m = rec.solve.map.unwrap();
+        (rmse_inner(&rec.image, &b.truth, MARGIN) / e_bic, m)
+    };
+    for start in [0.02, 2.0] {
+        let (fixed, _) = with(start, None);
+        let (crossed, m) = with(start, Some(CrossValidation::default()));
+        let report = m.cross_validation.unwrap();
+        eprintln!(
+            "start {start}: fixed {fixed:.4}, cross-validated {crossed:.4} at c_btv {:.3} ({} trials)",
+            m.btv_constant, report.trials
+        );
+        assert_eq!(report.folds, 4);
+        assert!((3..=6).contains(&report.trials), "{report:?}");
+        assert!(report.score.is_finite() && report.score > 0.0);
+        // the chosen constant moved at least one octave towards the good range
+        if start < srrecon::map::AUTO_BTV {
+            assert!(m.btv_constant > 2.0 * start, "{}", m.btv_constant);
+        } else {
+            assert!(m.btv_constant < 0.5 * start, "{}", m.btv_constant);
+        }
+        assert!(
+            crossed < 0.95 * fixed,
+            "start {start}: cross-validated {crossed} vs fixed {fixed}"
+        );
+    }
+}
+
+#[test]
+fn cross_validation_needs_two_frames_with_data() {
+    // one frame: nothing to hold out, the given constant is used unchanged
+    let b = burst(Scene::Mixed, 2.0, 4);
+    let one = &b.frames[..1];
+    let t = &b.transforms[..1];
+    let plain = reconstruct(one, t, 0, &config(Solver::recommended())).unwrap();
+    let crossed = reconstruct(
+        one,
+        t,
+        0,
+        &config(Solver::Map(MapConfig {
+            cross_validation: Some(CrossValidation::default()),
+            ..Default::default()
+        })),
+    )
+    .unwrap();
+    let m = crossed.solve.map.unwrap();
+    assert!(m.cross_validation.is_none());
+    assert_eq!(m.btv_constant, srrecon::map::AUTO_BTV);
+    assert_eq!(plain.image, crossed.image);
+}
+
+#[test]
+fn cross_validation_on_a_window_chooses_like_the_whole_burst() {
+    // a 72 x 72 HR window of a 144 x 144 burst, started a decade too low
+    let b = burst(Scene::Text, 3.0, 9);
+    let bic = bicubic(b.frames[0].view(), SCALE).unwrap();
+    let e_bic = rmse_inner(&bic, &b.truth, MARGIN);
+    let run = |max_pixels: Option<usize>| {
+        let solver = Solver::Map(MapConfig {
+            weights: Weights::Auto {
+                btv: 0.02,
+                smoothness: srrecon::map::AUTO_SMOOTHNESS,
+            },
+            cross_validation: Some(CrossValidation {
+                max_pixels,
+                ..Default::default()
+            }),
+            ..Default::default()
+        });
+        let rec = reconstruct(&b.frames, &b.transforms, 0, &config(solver)).unwrap();
+        let m = rec.solve.map.unwrap();
+        (rmse_inner(&rec.image, &b.truth, MARGIN) / e_bic, m)
+    };
+    let (whole, mw) = run(None);
+    let (windowed, mv) = run(Some(72 * 72));
+    eprintln!(
+        "whole burst {whole:.4} at c_btv {:.3}, window {windowed:.4} at c_btv {:.3}",
+        mw.btv_constant, mv.btv_constant
+    );
+    assert!(mv.cross_validation.is_some_and(|r| r.folds == 4 && r.trials >= 3));
+    let ratio = mv.btv_constant / mw.btv_constant;
+    assert!((0.5..=2.0).contains(&ratio), "{ratio}");
+    assert!(windowed < 1.03 * whole, "{windowed} vs {whole}");
 }

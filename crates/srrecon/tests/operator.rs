@@ -98,6 +98,18 @@ fn adjoint_is_exact_with_gains_projective_motion_and_other_frame_sizes() {
         op.set_blur_field(k, Some(field.view())).unwrap();
     }
     check_adjoint(&op, &mut rng);
+    // a subset is the same model restricted to its frames (gains and blur fields kept)
+    let x = random(hr, &mut rng);
+    let all = op.forward(x.view()).unwrap();
+    let sub = op.subset(&[2, 0]).unwrap();
+    assert_eq!(sub.len(), 2);
+    assert_eq!(sub.hr_dim(), hr);
+    let part = sub.forward(x.view()).unwrap();
+    assert_eq!(part[0], all[2]);
+    assert_eq!(part[1], all[0]);
+    check_adjoint(&sub, &mut rng);
+    assert!(op.subset(&[]).is_err());
+    assert!(op.subset(&[0, 3]).is_err());
     // the burst's shared blur stack gives what each frame's own blur gives
     let x = Array2::from_shape_fn(hr, |(y, x)| ((x * 7 + y * 13) % 17) as f32 * 10.0);
     let all = op.forward(x.view()).unwrap();
