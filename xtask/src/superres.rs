@@ -778,7 +778,7 @@ pub fn tables(gen_dir: &Path, out_md: &Path) -> Result<(String, Vec<Figure>), St
          and, as oracles, given the known fields' relative part (each frame's blur variance minus the frames' mean, around the mid-range PSF: \
          the best the estimator can find) and the known blur fields themselves (`srrecon::FrameInputs::blur_sigma`). \
          \"Cross-validated c_λ\": the same reconstruction with the BTV constant chosen per burst by 4-fold cross-validation over the frames \
-         (`MapConfig::cross_validation`, the CLI's `--cross-validate`; about 15 times the time here; the chosen c_λ in brackets, the default is 0.2).\n\n",
+         (`MapConfig::cross_validation`, the CLI's `--cross-validate`; about 12 times the time here; the chosen c_λ in brackets, the default is 0.2).\n\n",
         manifest.levels.first().map_or("?", |l| l.scene.as_str()),
         HR_DIM.1,
         HR_DIM.0

@@ -12,7 +12,7 @@
 //! is a Gaussian of `--psf SIGMA` HR pixels (default 1); `--blur-field` estimates how
 //! each frame's blur varies around it over the image (`srrecon::blur_field`);
 //! `--cross-validate` chooses the map solver's regularisation weight per burst by
-//! cross-validation over the frames (`srrecon::map`, 4–16 times the time).
+//! cross-validation over the frames (`srrecon::map`, 3–12 times the time).
 //!
 //! Colour: by default the luma (BT.601 Y) is reconstructed with the multi-frame method
 //! and the chroma (Cb, Cr) of the reference frame is up-scaled bicubically, since the
@@ -94,7 +94,7 @@ pub struct SuperresArgs {
     #[arg(long)]
     pub blur_field: bool,
     /// Choose the map solver's regularisation weight by cross-validation over the
-    /// frames (better on most bursts, 4-16 times slower).
+    /// frames (better on most bursts, 3-12 times slower).
     #[arg(long)]
     pub cross_validate: bool,
     /// Channels of a colour burst to reconstruct with the multi-frame method.

@@ -136,6 +136,10 @@ pub(crate) struct Descent {
     /// (`true`, Farsiu-style steepest descent) or the Newton step of the quadratic
     /// model (`false`, best when the data penalty is quadratic).
     pub reuse_step: bool,
+    /// The `<∇J, P ∇J>` that `tolerance` is relative to; `None`: its value at the
+    /// start. A warm start passes the cold start's value, so that starting closer to
+    /// the solution ends sooner instead of demanding a smaller gradient.
+    pub reference: Option<f64>,
 }
 
 impl Terms {
@@ -163,15 +167,15 @@ impl Terms {
 
 /// Minimises `J` from `x` (consumed), optionally preconditioned by `precondition`
 /// (directions `-P ∇J`, Polak–Ribière+ with the `P`-inner product, convergence
-/// measured by `<∇J, P ∇J>`). Returns the estimate, its residuals `H x - y` and the
-/// report.
+/// measured by `<∇J, P ∇J>`). Returns the estimate, its residuals `H x - y`, the
+/// report and the reference `<∇J, P ∇J>` the tolerance was relative to.
 pub(crate) fn minimise(
     system: &System<'_>,
     mut x: Image,
     terms: &Terms,
     how: &Descent,
     precondition: Option<&Preconditioner>,
-) -> (Image, Vec<Image>, SolveReport) {
+) -> (Image, Vec<Image>, SolveReport, f64) {
     let data = terms.data;
     let mu = terms.tikhonov;
     let apply = |g: &Image| match precondition {
@@ -185,7 +189,7 @@ pub(crate) fn minimise(
         ..Default::default()
     };
     let mut z = apply(&g);
-    let gz0 = dot(&g, &z);
+    let gz0 = how.reference.unwrap_or_else(|| dot(&g, &z));
     let mut d = z.mapv(|v| -v);
     // (g, z, <g, z>) of the previous iterate
     let mut prev: Option<(Image, f64)> = None;
@@ -270,7 +274,7 @@ pub(crate) fn minimise(
         report.iterations += 1;
         report.objective.push(j);
     }
-    (x, e, report)
+    (x, e, report, gz0)
 }
 
 /// Finds `s > 0` with `slope(s) ≈ 0` for a non-decreasing `slope` with `slope(0) = s0 < 0`:

@@ -39,7 +39,7 @@
 //!   Optionally ([`map::MapConfig::cross_validation`], CLI `--cross-validate`) the BTV
 //!   constant is chosen per burst by K-fold cross-validation over the frames, which
 //!   adapts the regularisation to the scene (geometric-mean ratio to bicubic 0.614 →
-//!   0.598 on 24 bursts of other scenes, `examples/cross_validation.rs`) at 4–16
+//!   0.598 on 24 bursts of other scenes, `examples/cross_validation.rs`) at 3–12
 //!   times the time (on large bursts it cross-validates on a window).
 //! - Optional per-frame spatially varying blur ([`psf::VaryingBlur`],
 //!   [`operator::Operator::set_blur_field`]; one blur stack shared by the burst),

@@ -75,9 +75,12 @@
 //! constant chosen there. Measured on scenes that are not the thesis's
 //! (`examples/cross_validation.rs`, 24 bursts of about 240 x 240 HR pixels) it lowers
 //! the geometric-mean error relative to bicubic from 0.614 to 0.598 (0.604 choosing on
-//! a 128 x 128 window), at about 15 times the time of one solve
-//! (`cargo bench -p srrecon`: 1.9 s instead of 0.12 s for 8 frames of 128 x 96 at
-//! x2.2; 10 s instead of 2.6 s for 8 frames of 512 x 512 at x2, with the window).
+//! a 128 x 128 window), at about 12 times the time of one solve
+//! (`cargo bench -p srrecon`: 1.4 s instead of 0.12 s for 8 frames of 128 x 96 at
+//! x2.2; 8.0 s instead of 2.6 s for 8 frames of 512 x 512 at x2, with the window).
+//! From the second trial on, each fold starts from its estimate at the previous trial
+//! and stops at the same gradient as its first, cold solve (a third less time than
+//! cold starts; the example's figure was 0.5984 with cold starts).
 //!
 //! # Solver
 //!
@@ -452,23 +455,32 @@ pub fn map(system: &System<'_>, x0: ArrayView2<'_, f32>, config: &MapConfig) -> 
         }
         (w, _) => (w, None),
     };
-    let (x, mut report) = solve(system, x0, x0.to_owned(), sigma, weights, config)?;
+    let (x, mut report, _) = solve(system, x0, Start::Cold, sigma, weights, config)?;
     if let Some(m) = report.map.as_mut() {
         m.cross_validation = cv;
     }
     Ok((x, report))
 }
 
-/// One MAP solve from `start`, with the prior scales, the preconditioner's curvature
-/// and `λ`, `μ` taken from `pilot`.
+/// Where [`solve`] starts.
+enum Start {
+    /// From the pilot, the tolerance relative to the gradient there.
+    Cold,
+    /// From an estimate, the tolerance relative to a cold start's `<∇J, P ∇J>`.
+    Warm(Image, f64),
+}
+
+/// One MAP solve, with the prior scales, the preconditioner's curvature and `λ`, `μ`
+/// taken from `pilot`. Returns the estimate, the report and the `<∇J, P ∇J>` the
+/// tolerance was relative to.
 fn solve(
     system: &System<'_>,
     pilot: ArrayView2<'_, f32>,
-    start: Image,
+    start: Start,
     sigma: f64,
     weights: Weights,
     config: &MapConfig,
-) -> Result<(Image, SolveReport)> {
+) -> Result<(Image, SolveReport, f64)> {
     let (h, w) = system.operator.hr_dim();
     let n = (h * w) as f64;
     let total_weight: f64 = system
@@ -528,8 +540,19 @@ fn solve(
         tolerance: config.tolerance,
         step: StepRule::Majorize,
         reuse_step: false,
+        reference: None,
     };
-    let (x, _, mut report) = minimise(system, start, &terms, &how, precondition.as_ref());
+    let (start, how) = match start {
+        Start::Cold => (pilot.to_owned(), how),
+        Start::Warm(x, reference) => (
+            x,
+            Descent {
+                reference: Some(reference),
+                ..how
+            },
+        ),
+    };
+    let (x, _, mut report, reference) = minimise(system, start, &terms, &how, precondition.as_ref());
     report.map = Some(MapReport {
         noise_sigma: sigma,
         samples_per_pixel: a,
@@ -542,7 +565,7 @@ fn solve(
         edge_epsilon: btv.epsilon,
         huber_delta,
     });
-    Ok((x, report))
+    Ok((x, report, reference))
 }
 
 /// The data penalty and its Huber threshold (grey levels) at noise level `sigma`.
@@ -574,10 +597,13 @@ fn cross_validate(
     }
     let held_out = |f: usize| active.iter().skip(f).step_by(folds).copied();
     let (penalty, _) = data_penalty(config.data, sigma);
-    let score = |log_c: f64| -> Result<f64> {
+    // each fold restarts from its estimate at the previous trial, converged to the
+    // same gradient reduction as its first (cold) solve
+    let mut starts: Vec<Option<(Image, f64)>> = vec![None; folds];
+    let mut score = |log_c: f64| -> Result<f64> {
         let c = log_c.exp();
         let (mut loss, mut weight) = (0.0f64, 0.0f64);
-        for f in 0..folds {
+        for (f, state) in starts.iter_mut().enumerate() {
             // the fold's own operator: held-out frames cost nothing in its solve
             let keep: Vec<usize> = (0..system.weights.len())
                 .filter(|k| !held_out(f).any(|h| h == *k))
@@ -591,9 +617,11 @@ fn cross_validate(
                 weights: &weights,
             };
             let weights = Weights::Auto { btv: c, smoothness };
-            // every fold starts from the pilot: a warm start from another trial's
-            // solution meets the relative tolerance later, not sooner
-            let (x, _) = solve(&fold, pilot, pilot.to_owned(), sigma, weights, config)?;
+            let start = match state.take() {
+                Some((x, reference)) => Start::Warm(x, reference),
+                None => Start::Cold,
+            };
+            let (x, _, reference) = solve(&fold, pilot, start, sigma, weights, config)?;
             for k in held_out(f) {
                 let predicted = system.operator.forward_frame(k, x.view())?;
                 Zip::from(&predicted)
@@ -604,6 +632,7 @@ fn cross_validate(
                         weight += *w as f64;
                     });
             }
+            *state = Some((x, reference));
         }
         Ok(if weight > 0.0 && loss.is_finite() {
             loss / weight
@@ -613,7 +642,7 @@ fn cross_validate(
     };
     let (lo, hi) = (cv.range.0.ln(), cv.range.1.ln());
     let step = cv.step.ln();
-    let search = line_search_log(start.ln(), step, (lo, hi), cv.max_trials, &score)?;
+    let search = line_search_log(start.ln(), step, (lo, hi), cv.max_trials, &mut score)?;
     Ok((
         search.best.exp(),
         Some(CrossValidationReport {
@@ -642,10 +671,10 @@ fn line_search_log(
     step: f64,
     (lo, hi): (f64, f64),
     max_trials: usize,
-    f: &dyn Fn(f64) -> Result<f64>,
+    f: &mut dyn FnMut(f64) -> Result<f64>,
 ) -> Result<LogSearch> {
     let mut tried: Vec<(f64, f64)> = Vec::new();
-    let eval = |t: f64, tried: &mut Vec<(f64, f64)>| -> Result<f64> {
+    let mut eval = |t: f64, tried: &mut Vec<(f64, f64)>| -> Result<f64> {
         let v = f(t)?;
         tried.push((t, v));
         Ok(v)
@@ -708,8 +737,8 @@ mod tests {
     use super::*;
 
     fn run(t0: f64, f: impl Fn(f64) -> f64, range: (f64, f64), max_trials: usize) -> LogSearch {
-        let g = |t: f64| Ok(f(t));
-        line_search_log(t0, 1.0, range, max_trials, &g).unwrap()
+        let mut g = |t: f64| Ok(f(t));
+        line_search_log(t0, 1.0, range, max_trials, &mut g).unwrap()
     }
 
     #[test]

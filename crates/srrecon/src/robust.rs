@@ -125,7 +125,8 @@ pub fn robust(
         tolerance: config.tolerance,
         step: StepRule::Exact(config.line_search_steps),
         reuse_step: true,
+        reference: None,
     };
-    let (x, _, report) = minimise(system, x0.to_owned(), &terms, &how, None);
+    let (x, _, report, _) = minimise(system, x0.to_owned(), &terms, &how, None);
     Ok((x, report))
 }
