@@ -516,7 +516,10 @@ fn windowed_cross_validation(
     let rows = (((max_pixels as f64).sqrt() / scale).floor() as usize).clamp(1, rh);
     let cols = ((max_pixels as f64 / (scale * scale * rows as f64)).floor() as usize).clamp(1, rw);
     let win = window(frames, transforms, reference, (rows, cols), scale, WINDOW_MARGIN)?;
-    let win_hr = hr_dim(win.frames[win.reference].dim(), scale)?;
+    let Some(win_reference) = win.frames.get(win.reference) else {
+        return Ok(None);
+    };
+    let win_hr = hr_dim(win_reference.dim(), scale)?;
     let prior: Vec<(f64, Option<String>)> = win.kept.iter().map(|&k| (reports[k].weight, None)).collect();
     let fields: Option<Vec<Option<Image>>> = inputs.blur_sigma.map(|b| {
         win.kept
@@ -539,13 +542,17 @@ fn windowed_cross_validation(
         }),
         ..*config
     };
-    let r = reconstruct_with(
+    // the window is only a cheaper place to choose: if it cannot be reconstructed
+    // (too few frames see it, say), cross-validate the whole burst instead
+    let Ok(r) = reconstruct_with(
         &win.frames,
         &win.transforms,
         win.reference,
         &window_inputs,
         &window_config,
-    )?;
+    ) else {
+        return Ok(None);
+    };
     let Some((chosen, Some(report))) = r.solve.map.map(|mr| (mr.btv_constant, mr.cross_validation)) else {
         // fewer than two frames with data in the window: cross-validate the whole burst
         return Ok(None);

@@ -17,7 +17,8 @@ use ndarray::s;
 
 use crate::error::{Error, Result};
 
-/// Frames whose crop is smaller than this (LR pixels, either side) are left out.
+/// Frames other than the reference whose crop is smaller than this (LR pixels, either
+/// side) are left out.
 const MIN_CROP: usize = 4;
 
 /// A window of a burst ([`window`]).
@@ -29,7 +30,7 @@ pub(crate) struct Window {
     pub transforms: Vec<Transform>,
     /// For each cropped frame, its index in the full burst.
     pub kept: Vec<usize>,
-    /// The reference's index among `frames`.
+    /// The reference's index among `frames` (always present).
     pub reference: usize,
     /// Offset of the window's HR grid in the full HR grid (rows, cols), rounded.
     pub hr_offset: (usize, usize),
@@ -104,7 +105,8 @@ pub(crate) fn window(
                 clamp((hi(0) + m).ceil() + 1.0, fw),
             )
         };
-        if y1 < y0 + MIN_CROP || x1 < x0 + MIN_CROP {
+        // the reference is always kept: the window's HR grid is its crop's
+        if k != reference && (y1 < y0 + MIN_CROP || x1 < x0 + MIN_CROP) {
             continue;
         }
         let shift_out = Transform::translation(-(x0 as f64), -(y0 as f64));
@@ -186,6 +188,9 @@ mod tests {
         let w = window(&frames, &transforms, 0, (10, 10), 1.5, 2).unwrap();
         assert_eq!(w.kept, vec![0]);
         assert!(window(&frames, &transforms, 5, (10, 10), 1.5, 2).is_err());
+        // a window thinner than the crop minimum still keeps the reference
+        let w = window(&frames, &transforms, 0, (2, 10), 1.5, 2).unwrap();
+        assert_eq!((w.kept.clone(), w.frames[0].dim()), (vec![0], (2, 10)));
         // a window larger than the reference is the whole reference
         let w = window(&frames, &transforms, 0, (100, 100), 1.5, 2).unwrap();
         assert_eq!(w.frames[0], frames[0]);
