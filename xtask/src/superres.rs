@@ -277,7 +277,7 @@ const NOTES: &str = "## Where the error comes from (development measurements)\n\
   instead, because an iteration count is no principled regulariser. The automatic weights follow \
   `λ ∝ σ̂² / b̂` (empirical Bayes): on the calibration scenes the best constant was the same at σ 1, 3 and 6, \
   which the sparsity-style `λ ∝ σ̂` law was not (its best constant grew fourfold from σ 1 to 6). The best \
-  constant does depend on the scene (about 0.05–0.4 over the calibration scenes and these sets): the \
+  constant does depend on the scene (about 0.04–0.5 over the calibration scenes and these sets): the \
   cross-validated column chooses it per burst from the frames alone (live figures above; on set 2 the \
   blur-field passes keep the first pass's choice, because the fields are fitted to every frame).\n\
 - **Noise estimate.** The single-frame estimator reads aliased fine texture as noise at low σ: σ̂ = 1.15–1.30 \

@@ -338,6 +338,20 @@ const MIN_WINDOW_PIXELS: usize = 1024;
 const MIN_PRIOR_SCALE: f64 = 1e-3;
 
 impl MapConfig {
+    /// This configuration with `c_λ` fixed at `btv` (automatic weights, no
+    /// cross-validation): how a cross-validated choice is reused for further solves.
+    pub(crate) fn with_btv_constant(&self, btv: f64) -> MapConfig {
+        let smoothness = match self.weights {
+            Weights::Auto { smoothness, .. } => smoothness,
+            Weights::Fixed { .. } => AUTO_SMOOTHNESS,
+        };
+        MapConfig {
+            weights: Weights::Auto { btv, smoothness },
+            cross_validation: None,
+            ..*self
+        }
+    }
+
     pub(crate) fn check(&self) -> Result<()> {
         let bad = |name, value: f64, reason| Err(Error::InvalidParameter { name, value, reason });
         if self.iterations == 0 {

@@ -13,7 +13,7 @@ use crate::frames::hr_dim;
 use crate::frames::validate_frames;
 use crate::illumination::{IlluminationConfig, estimate_gain};
 use crate::least_squares::{LeastSquaresConfig, SolveReport, least_squares};
-use crate::map::{AUTO_SMOOTHNESS, CrossValidation, CrossValidationReport, MapConfig, Weights, map};
+use crate::map::{CrossValidation, CrossValidationReport, MapConfig, map};
 use crate::operator::{Operator, OperatorConfig};
 use crate::robust::{RobustConfig, robust};
 use crate::system::System;
@@ -357,17 +357,9 @@ pub fn reconstruct_with(
         m.cross_validation = cross_validation;
     }
     let later = match (&first, report.map) {
-        (Solver::Map(c), Some(m)) if c.cross_validation.is_some() => Solver::Map(MapConfig {
-            weights: Weights::Auto {
-                btv: m.btv_constant,
-                smoothness: match c.weights {
-                    Weights::Auto { smoothness, .. } => smoothness,
-                    Weights::Fixed { .. } => AUTO_SMOOTHNESS,
-                },
-            },
-            cross_validation: None,
-            ..*c
-        }),
+        (Solver::Map(c), Some(m)) if c.cross_validation.is_some() => {
+            Solver::Map(c.with_btv_constant(m.btv_constant))
+        }
         (solver, _) => *solver,
     };
     let solve_again = |op: &Operator, reports: &[FrameReport]| -> Result<(Image, SolveReport)> {
@@ -499,7 +491,7 @@ fn windowed_cross_validation(
     let Solver::Map(m) = &config.solver else {
         return Ok(None);
     };
-    let (Some(cv), Weights::Auto { smoothness, .. }) = (m.cross_validation, m.weights) else {
+    let Some(cv) = m.cross_validation else {
         return Ok(None);
     };
     let Some(max_pixels) = cv.max_pixels else {
@@ -557,15 +549,7 @@ fn windowed_cross_validation(
         // fewer than two frames with data in the window: cross-validate the whole burst
         return Ok(None);
     };
-    let solver = Solver::Map(MapConfig {
-        weights: Weights::Auto {
-            btv: chosen,
-            smoothness,
-        },
-        cross_validation: None,
-        ..*m
-    });
-    Ok(Some((solver, report)))
+    Ok(Some((Solver::Map(m.with_btv_constant(chosen)), report)))
 }
 
 /// `(min, max)` of an image's values.

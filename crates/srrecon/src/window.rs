@@ -80,29 +80,23 @@ pub(crate) fn window(
         let (y0, y1, x0, x1) = if k == reference {
             (origin.0, origin.0 + h, origin.1, origin.1 + w)
         } else {
-            let mapped: Vec<(f64, f64)> = corners.iter().filter_map(|&(x, y)| t.try_apply(x, y)).collect();
-            if mapped.len() < corners.len() {
+            // bounding box (x_min, x_max, y_min, y_max) of the window's image
+            let Some((xl, xh, yl, yh)) = corners.iter().try_fold(
+                (f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY),
+                |(xl, xh, yl, yh), &(x, y)| {
+                    let (u, v) = t.try_apply(x, y)?;
+                    Some((xl.min(u), xh.max(u), yl.min(v), yh.max(v)))
+                },
+            ) else {
                 continue;
-            }
-            let lo = |i: usize| {
-                mapped
-                    .iter()
-                    .map(|p| if i == 0 { p.0 } else { p.1 })
-                    .fold(f64::INFINITY, f64::min)
-            };
-            let hi = |i: usize| {
-                mapped
-                    .iter()
-                    .map(|p| if i == 0 { p.0 } else { p.1 })
-                    .fold(f64::NEG_INFINITY, f64::max)
             };
             let clamp = |v: f64, n: usize| v.clamp(0.0, n as f64) as usize;
             let m = margin as f64;
             (
-                clamp((lo(1) - m).floor(), fh),
-                clamp((hi(1) + m).ceil() + 1.0, fh),
-                clamp((lo(0) - m).floor(), fw),
-                clamp((hi(0) + m).ceil() + 1.0, fw),
+                clamp((yl - m).floor(), fh),
+                clamp((yh + m).ceil() + 1.0, fh),
+                clamp((xl - m).floor(), fw),
+                clamp((xh + m).ceil() + 1.0, fw),
             )
         };
         // the reference is always kept: the window's HR grid is its crop's
