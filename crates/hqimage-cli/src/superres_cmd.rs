@@ -1,7 +1,12 @@
 //! `hqimage superres FRAME... --scale S --out HR`: multi-frame super-resolution
 //! (DESIGN.md). Frames are registered to the reference with `--register` (default
 //! phase, affine) unless `--transforms T.json` gives `{"matrices": [H_0, H_1, ...]}`
-//! with `H_k` mapping reference LR pixel coordinates to frame k's.
+//! with `H_k` mapping reference LR pixel coordinates to frame k's. A periodic
+//! reference (a facade, a fabric), which `hqimage register` refuses as ambiguous, is
+//! registered locally from the identity as burst frames move little, and a frame that
+//! moved more than a quarter of the repeat is dropped
+//! (`srrecon::Registrar::register_burst_frame`); the JSON's per-frame
+//! `registration_note` says so.
 //!
 //! Reconstruction (`--solver`): by default the recommended regularised MAP
 //! reconstruction (`srrecon::Solver::recommended()`: Huber data term, BTV and
@@ -301,6 +306,7 @@ pub fn run(args: &SuperresArgs) -> CliResult<()> {
                     "matrix": f.transform.matrix(),
                     "converged": f.registration.as_ref().map(|r| r.converged),
                     "registration_error": f.registration_error,
+                    "registration_note": f.registration_note,
                     "weight": f.report.weight,
                     "dropped": f.report.dropped,
                     "reason": f.report.reason,

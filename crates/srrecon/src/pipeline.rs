@@ -1,6 +1,12 @@
 //! The end-to-end pipeline: frames in, registration of every frame to the reference
 //! (a `register` method, supplied transforms, or any [`Registrar`]), reconstruction,
 //! HR image out, with per-frame diagnostics.
+//!
+//! Burst frames move little between each other, which the pipeline uses where a
+//! single registration must refuse: periodic texture, whose registration is defined
+//! only modulo the repeat, is registered locally from the start and kept when the
+//! motion is well inside a period ([`Registrar::register_burst_frame`],
+//! [`PERIODIC_MAX_MOTION`]).
 
 use imaging::Image;
 use imaging::geometry::Transform;
@@ -21,7 +27,25 @@ pub trait Registrar: Sync {
         reference: ArrayView2<'_, f32>,
         moving: ArrayView2<'_, f32>,
     ) -> std::result::Result<register::Registration, String>;
+
+    /// Registers one frame of a burst (small motion between the frames), with a note
+    /// on how when it differs from [`Registrar::register`]. Default: `register`, no
+    /// note.
+    fn register_burst_frame(
+        &self,
+        reference: ArrayView2<'_, f32>,
+        moving: ArrayView2<'_, f32>,
+    ) -> std::result::Result<(register::Registration, Option<String>), String> {
+        self.register(reference, moving).map(|r| (r, None))
+    }
 }
+
+/// Largest motion, as a fraction of the texture's repeat length, that a burst frame
+/// registered locally on a periodic reference may have (see
+/// [`register::Config`]'s [`Registrar::register_burst_frame`]): within a quarter
+/// period the nearest alias is at least half a period closer to the start than any
+/// other, so small-motion bursts are registered unambiguously.
+pub const PERIODIC_MAX_MOTION: f64 = 0.25;
 
 impl Registrar for register::Config {
     fn register(
@@ -31,6 +55,74 @@ impl Registrar for register::Config {
     ) -> std::result::Result<register::Registration, String> {
         register::register(reference, moving, self).map_err(|e| e.to_string())
     }
+
+    /// As [`register::register`], except for periodic texture (a facade, a fabric),
+    /// which the local-phase method refuses ([`register::Error::AmbiguousTexture`]):
+    /// its registration is defined only modulo the repeat. The frames of a burst
+    /// move little, so such a frame is registered again from the identity (or from
+    /// [`register::Config::initial`]) with the periodicity check off, and the result
+    /// is kept only if it moves no corner of the frame by more than
+    /// [`PERIODIC_MAX_MOTION`] of the repeat length — the alias nearest the start,
+    /// which is the right one for a burst; a larger motion keeps the refusal.
+    fn register_burst_frame(
+        &self,
+        reference: ArrayView2<'_, f32>,
+        moving: ArrayView2<'_, f32>,
+    ) -> std::result::Result<(register::Registration, Option<String>), String> {
+        match register::register(reference, moving, self) {
+            Ok(r) => Ok((r, None)),
+            Err(register::Error::AmbiguousTexture {
+                which,
+                strength,
+                lag_x,
+                lag_y,
+            }) => {
+                let refused = register::Error::AmbiguousTexture {
+                    which,
+                    strength,
+                    lag_x,
+                    lag_y,
+                }
+                .to_string();
+                let start = self.initial.unwrap_or_else(Transform::identity);
+                let mut local = self.clone();
+                local.initial = Some(start);
+                // 1 or more disables the check (`PhaseConfig::max_periodicity`)
+                local.phase.max_periodicity = 1.0;
+                let reg = register::register(reference, moving, &local).map_err(|e| e.to_string())?;
+                let period = lag_x.hypot(lag_y);
+                let motion = corner_motion(&reg.transform, &start, reference.dim());
+                if motion <= PERIODIC_MAX_MOTION * period {
+                    Ok((
+                        reg,
+                        Some(format!(
+                            "periodic reference (repeat {period:.1} px): registered locally from \
+                             the start, motion {motion:.2} px"
+                        )),
+                    ))
+                } else {
+                    Err(format!(
+                        "{refused}; registered locally, the frame moves {motion:.1} px, more than \
+                         {PERIODIC_MAX_MOTION} of the repeat"
+                    ))
+                }
+            }
+            Err(e) => Err(e.to_string()),
+        }
+    }
+}
+
+/// The largest distance between the images of the frame's corners under `a` and `b`,
+/// pixels (infinite if either cannot map a corner).
+fn corner_motion(a: &Transform, b: &Transform, (rows, cols): (usize, usize)) -> f64 {
+    let (w, h) = (cols.saturating_sub(1) as f64, rows.saturating_sub(1) as f64);
+    [(0.0, 0.0), (w, 0.0), (0.0, h), (w, h)]
+        .iter()
+        .map(|&(x, y)| match (a.try_apply(x, y), b.try_apply(x, y)) {
+            (Some(u), Some(v)) => (u.0 - v.0).hypot(u.1 - v.1),
+            _ => f64::INFINITY,
+        })
+        .fold(0.0, f64::max)
 }
 
 /// Parameters of [`Pipeline`].
@@ -70,6 +162,9 @@ pub struct FrameDiagnostics {
     pub registration: Option<register::Registration>,
     /// Why registration failed, if it did.
     pub registration_error: Option<String>,
+    /// How the frame was registered when it differs from the method's usual run (for
+    /// example a periodic reference registered locally, [`Registrar::register_burst_frame`]).
+    pub registration_note: Option<String>,
     /// What the reconstruction did with the frame (weight, dropped, residual).
     pub report: FrameReport,
 }
@@ -142,6 +237,7 @@ impl Pipeline {
                 transform: *t,
                 registration: None,
                 registration_error: None,
+                registration_note: None,
                 report: r.clone(),
             })
             .collect();
@@ -166,11 +262,23 @@ impl Pipeline {
             });
         }
         let reference = frames[cfg.reference].view();
-        let results: Vec<Option<std::result::Result<register::Registration, String>>> = frames
+        // (registration or why it failed, note); `None` for the reference
+        let (results, notes): (
+            Vec<Option<std::result::Result<register::Registration, String>>>,
+            Vec<_>,
+        ) = frames
             .par_iter()
             .enumerate()
-            .map(|(k, f)| (k != cfg.reference).then(|| registrar.register(reference, f.view())))
-            .collect();
+            .map(|(k, f)| {
+                if k == cfg.reference {
+                    return (None, None);
+                }
+                match registrar.register_burst_frame(reference, f.view()) {
+                    Ok((reg, note)) => (Some(Ok(reg)), note),
+                    Err(e) => (Some(Err(e)), None),
+                }
+            })
+            .unzip();
         let mut residuals: Vec<f64> = results
             .iter()
             .flatten()
@@ -218,9 +326,10 @@ impl Pipeline {
         )?;
         let diag = results
             .into_iter()
+            .zip(notes)
             .zip(&transforms)
             .zip(&rec.frames)
-            .map(|((r, t), rep)| {
+            .map(|(((r, registration_note), t), rep)| {
                 let (registration, registration_error) = match r {
                     None => (None, None),
                     Some(Ok(reg)) => (Some(reg), None),
@@ -230,6 +339,7 @@ impl Pipeline {
                     transform: *t,
                     registration,
                     registration_error,
+                    registration_note,
                     report: rep.clone(),
                 }
             })

@@ -141,3 +141,80 @@ fn pipeline_input_errors() {
         Err(srrecon::Error::InvalidParameter { .. })
     ));
 }
+
+/// A burst of a periodic scene (a lattice of period 24 x 20 HR px, 12 x 10 LR px):
+/// small shifts, and optionally one frame moved by more than a quarter period.
+fn periodic_burst(far: bool) -> (Image, Vec<Image>, Vec<Transform>, OperatorConfig) {
+    let lr = (96, 96);
+    let cfg = OperatorConfig {
+        scale: 2.0,
+        psf: Psf::Gaussian { sigma: 1.0 },
+        ..Default::default()
+    };
+    let mut shifts = vec![(0.0, 0.0), (0.5, 0.25), (-0.75, 0.5), (0.25, -0.6), (0.9, 0.8)];
+    if far {
+        shifts.push((4.0, 0.3));
+    }
+    let t: Vec<Transform> = shifts
+        .iter()
+        .map(|&(x, y)| Transform::translation(x, y))
+        .collect();
+    let op = Operator::new(lr, &vec![lr; t.len()], &t, None, &cfg).unwrap();
+    let tau = std::f32::consts::TAU;
+    let hr = Image::from_shape_fn(op.hr_dim(), |(y, x)| {
+        let (u, v) = (x as f32 / 24.0, y as f32 / 20.0);
+        let tile = if (u.fract() < 0.5) ^ (v.fract() < 0.4) {
+            40.0
+        } else {
+            -40.0
+        };
+        128.0 + tile + 30.0 * (tau * u).sin() * (tau * 2.0 * v).cos()
+    });
+    let frames = op
+        .forward(hr.view())
+        .unwrap()
+        .iter()
+        .enumerate()
+        .map(|(k, f)| add_noise(f, 1.0, 40 + k as u64))
+        .collect();
+    (hr, frames, t, cfg)
+}
+
+#[test]
+fn periodic_bursts_are_registered_locally_and_large_motion_still_refused() {
+    let (hr, frames, t, op) = periodic_burst(true);
+    let registration = register::Config::new(register::Method::Phase, Model::Affine);
+    // the registration method alone refuses the periodic reference
+    let alone = register::register(frames[0].view(), frames[1].view(), &registration);
+    assert!(
+        matches!(alone, Err(register::Error::AmbiguousTexture { .. })),
+        "{alone:?}"
+    );
+    let cfg = PipelineConfig {
+        registration,
+        reconstruction: ReconstructionConfig {
+            operator: op,
+            ..Default::default()
+        },
+        ..Default::default()
+    };
+    let out = Pipeline::new(cfg).run(&frames).unwrap();
+    let last = frames.len() - 1;
+    for (k, (d, truth)) in out.frames.iter().zip(&t).enumerate().skip(1) {
+        if k == last {
+            // 4 px against a 10-12 px repeat: any alias could be meant
+            assert!(d.report.dropped && d.registration_error.is_some(), "{d:?}");
+            continue;
+        }
+        let e = imaging::metrics::mean_shift_error(&d.transform, truth, 96, 96).unwrap();
+        assert!(e < 0.1, "frame {k}: registration error {e}");
+        assert!(!d.report.dropped && d.registration_note.is_some(), "{d:?}");
+    }
+    let bic = rmse_inner(
+        &srrecon::baseline::bicubic(frames[0].view(), 2.0).unwrap(),
+        &hr,
+        6,
+    );
+    let e = rmse_inner(&out.image, &hr, 6);
+    assert!(e < 0.7 * bic, "SR {e} vs bicubic {bic}");
+}
