@@ -17,7 +17,10 @@
 //! is a Gaussian of `--psf SIGMA` HR pixels (default 1); `--blur-field` estimates how
 //! each frame's blur varies around it over the image (`srrecon::blur_field`);
 //! `--cross-validate` chooses the map solver's regularisation weight per burst by
-//! cross-validation over the frames (`srrecon::map`, 3–12 times the time).
+//! cross-validation over the frames (`srrecon::map`, 3–12 times the time). Each
+//! frame's brightness relative to the reference is compensated by a smooth fitted
+//! gain field (`srrecon::illumination`; JSON `gain_range`) unless
+//! `--no-illumination` is given.
 //!
 //! Colour: by default the luma (BT.601 Y) is reconstructed with the multi-frame method
 //! and the chroma (Cb, Cr) of the reference frame is up-scaled bicubically, since the
@@ -34,6 +37,7 @@ use imaging::{ColorImage, Image, Model};
 use ndarray::{Array3, Axis};
 use register::Method;
 use srrecon::blur_field::BlurFieldConfig;
+use srrecon::illumination::IlluminationConfig;
 use srrecon::map::{CrossValidation, MapConfig, NoiseLevel};
 use srrecon::psf::Psf;
 use srrecon::{Pipeline, PipelineConfig, PipelineOutput, Solver};
@@ -98,6 +102,11 @@ pub struct SuperresArgs {
     /// differently: focus breathing, lens softness towards the corners).
     #[arg(long)]
     pub blur_field: bool,
+    /// Skip the per-frame illumination compensation. By default a smooth gain field of
+    /// each frame relative to the reference is fitted (exposure flicker, uneven or
+    /// moving light), which costs nothing measurable on evenly lit bursts.
+    #[arg(long)]
+    pub no_illumination: bool,
     /// Choose the map solver's regularisation weight by cross-validation over the
     /// frames (better on most bursts, 3-12 times slower).
     #[arg(long)]
@@ -230,6 +239,7 @@ pub fn run(args: &SuperresArgs) -> CliResult<()> {
         sigma: args.psf_sigma,
     };
     cfg.reconstruction.blur_field = args.blur_field.then(BlurFieldConfig::default);
+    cfg.reconstruction.illumination = (!args.no_illumination).then(IlluminationConfig::default);
     cfg.reconstruction.solver = match args.solver {
         SolverChoice::L1 => Solver::default(),
         SolverChoice::Map => {
@@ -311,6 +321,7 @@ pub fn run(args: &SuperresArgs) -> CliResult<()> {
                     "dropped": f.report.dropped,
                     "reason": f.report.reason,
                     "blur_sigma_range": f.report.blur_sigma_range.map(|(lo, hi)| [lo, hi]),
+                    "gain_range": f.report.gain_range.map(|(lo, hi)| [lo, hi]),
                 })
             })
             .collect();

@@ -18,6 +18,11 @@ fn scratch(name: &str) -> PathBuf {
 
 /// Four 48x40 frames of a scene seen at quarter-pixel shifts, with their true matrices.
 fn burst(dir: &std::path::Path) -> (Vec<PathBuf>, PathBuf, imaging::Image) {
+    lit_burst(dir, &[1.0; 4])
+}
+
+/// [`burst`] with frame `k`'s brightness scaled by `gains[k]` (exposure flicker).
+fn lit_burst(dir: &std::path::Path, gains: &[f32; 4]) -> (Vec<PathBuf>, PathBuf, imaging::Image) {
     let hr = imaging::scenes::render(imaging::scenes::Scene::Text, (80, 96), 3).unwrap();
     let shifts = [(0.0, 0.0), (0.5, 0.0), (0.0, 0.5), (0.5, 0.5)];
     let mut paths = Vec::new();
@@ -30,7 +35,8 @@ fn burst(dir: &std::path::Path) -> (Vec<PathBuf>, PathBuf, imaging::Image) {
             .unwrap()
             .image;
         let lr = imaging::resample::decimate(warped.view(), 2.0, &imaging::resample::Psf::Box { width: 2.0 })
-            .unwrap();
+            .unwrap()
+            .mapv(|v| (v * gains[k]).clamp(0.0, 255.0));
         let p = dir.join(format!("f{k}.png"));
         imaging::io::save_grey(&p, lr.view(), imaging::io::BitDepth::Eight).unwrap();
         paths.push(p);
@@ -131,6 +137,53 @@ fn superres_thesis_l1_and_known_noise() {
         let e_bic = imaging::metrics::rmse(bic.slice(inner), hr.slice(inner)).unwrap();
         assert!(e_sr < 0.8 * e_bic, "{extra:?}: SR {e_sr} vs bicubic {e_bic}");
     }
+}
+
+#[test]
+fn superres_compensates_exposure_flicker_by_default() {
+    let d = scratch("flicker");
+    // below 1, so that no pixel clips (a clipped frame is no longer a gain times the scene)
+    let gains = [1.0, 0.85, 0.93, 0.8];
+    let (frames, t, hr) = lit_burst(&d, &gains);
+    let inner = ndarray::s![6..74, 6..90];
+    let run = |extra: &[&str]| {
+        let out = d.join("hr.png");
+        let o = bin()
+            .arg("superres")
+            .args(&frames)
+            .args(["--scale", "2", "--json", "--force", "--out"])
+            .arg(&out)
+            .arg("--transforms")
+            .arg(&t)
+            .args(extra)
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let v: serde_json::Value = serde_json::from_slice(&o.stdout).expect("one JSON object");
+        let sr = imaging::io::load_grey(&out).unwrap();
+        (
+            v,
+            imaging::metrics::rmse(sr.slice(inner), hr.slice(inner)).unwrap(),
+        )
+    };
+    let (v, e_default) = run(&[]);
+    let (v_off, e_off) = run(&["--no-illumination"]);
+    for (k, f) in v["frames"].as_array().unwrap().iter().enumerate() {
+        if k == 0 {
+            assert!(f["gain_range"].is_null());
+            continue;
+        }
+        let r = f["gain_range"].as_array().expect("a fitted gain per frame");
+        let (lo, hi) = (r[0].as_f64().unwrap(), r[1].as_f64().unwrap());
+        let g = gains[k] as f64;
+        assert!(
+            lo > g - 0.04 && hi < g + 0.04,
+            "frame {k}: gain {g}, fitted {lo}..{hi}"
+        );
+    }
+    assert!(v_off["frames"][1]["gain_range"].is_null());
+    // measured 34.5 vs 39.9 grey levels
+    assert!(e_default < 0.9 * e_off, "compensated {e_default} vs not {e_off}");
 }
 
 #[test]

@@ -1,8 +1,8 @@
 //! Speed of multi-frame reconstruction (issue targets: 8 frames of 128x96 at x2.2 in
 //! <= 0.3 s; 8 frames of 512x512 at x2 in <= 5 s, registration included), for the
-//! thesis's default (unregularised robust L1) and for the recommended regularised
-//! reconstruction (`Solver::recommended()`, the CLI's default), and the recommended
-//! reconstruction with blind per-frame blur fields (`ReconstructionConfig::blur_field`)
+//! thesis's default (unregularised robust L1) and for the recommended reconstruction
+//! (`ReconstructionConfig::recommended()`, the CLI's default: regularised MAP with
+//! per-frame illumination compensation), and the recommended reconstruction with blind per-frame blur fields (`ReconstructionConfig::blur_field`)
 //! or with its BTV constant cross-validated over the frames
 //! (`MapConfig::cross_validation`).
 
@@ -50,13 +50,25 @@ fn config(scale: f64, solver: Solver) -> ReconstructionConfig {
     }
 }
 
+/// `ReconstructionConfig::recommended()` with the benchmark's imaging model.
+fn recommended(scale: f64) -> ReconstructionConfig {
+    ReconstructionConfig {
+        operator: config(scale, Solver::recommended()).operator,
+        ..ReconstructionConfig::recommended()
+    }
+}
+
 fn bench(c: &mut Criterion) {
-    for (suffix, solver) in [("", Solver::default()), ("_recommended", Solver::recommended())] {
+    for suffix in ["", "_recommended"] {
+        let setup = |scale| match suffix {
+            "" => config(scale, Solver::default()),
+            _ => recommended(scale),
+        };
         let mut g = c.benchmark_group(format!("reconstruct_true_transforms{suffix}"));
         g.sample_size(10);
         for (name, lr, scale) in CASES {
             let (frames, transforms) = burst(lr, scale);
-            let cfg = config(scale, solver);
+            let cfg = setup(scale);
             g.bench_function(name, |b| {
                 b.iter(|| reconstruct(&frames, &transforms, 0, &cfg).unwrap())
             });
@@ -69,7 +81,7 @@ fn bench(c: &mut Criterion) {
         for (name, lr, scale) in CASES {
             let (frames, _) = burst(lr, scale);
             let cfg = PipelineConfig {
-                reconstruction: config(scale, solver),
+                reconstruction: setup(scale),
                 ..Default::default()
             };
             let p = Pipeline::new(cfg);
@@ -85,7 +97,7 @@ fn bench(c: &mut Criterion) {
         let (frames, transforms) = burst(lr, scale);
         let cfg = ReconstructionConfig {
             blur_field: Some(BlurFieldConfig::default()),
-            ..config(scale, Solver::recommended())
+            ..recommended(scale)
         };
         g.bench_function(name, |b| {
             b.iter(|| reconstruct(&frames, &transforms, 0, &cfg).unwrap())
@@ -98,13 +110,13 @@ fn bench(c: &mut Criterion) {
     g.sample_size(10);
     for (name, lr, scale) in CASES {
         let (frames, transforms) = burst(lr, scale);
-        let cfg = config(
-            scale,
-            Solver::Map(MapConfig {
+        let cfg = ReconstructionConfig {
+            solver: Solver::Map(MapConfig {
                 cross_validation: Some(CrossValidation::default()),
                 ..Default::default()
             }),
-        );
+            ..recommended(scale)
+        };
         g.bench_function(name, |b| {
             b.iter(|| reconstruct(&frames, &transforms, 0, &cfg).unwrap())
         });

@@ -33,7 +33,8 @@ pub struct IlluminationConfig {
     /// coefficients): enough for the curvature of a point-source fall-off.
     pub degree: usize,
     /// Standard deviation (LR pixels) of the Gaussian smoothing applied to both
-    /// images before fitting. Default 2.
+    /// images before fitting; the fit then samples every `⌊smoothing⌋`-th pixel of
+    /// each row and column. Default 2.
     pub smoothing: f64,
     /// The fitted field is clamped to `[min_gain, 1 / min_gain]`. Default 0.05.
     pub min_gain: f64,
@@ -46,6 +47,24 @@ impl Default for IlluminationConfig {
             smoothing: 2.0,
             min_gain: 0.05,
         }
+    }
+}
+
+impl IlluminationConfig {
+    /// Checks the parameters: `min_gain` in (0, 1), `smoothing` a valid Gaussian
+    /// sigma.
+    pub fn validate(&self) -> Result<()> {
+        if !(self.min_gain.is_finite() && self.min_gain > 0.0 && self.min_gain < 1.0) {
+            return Err(Error::InvalidParameter {
+                name: "min_gain",
+                value: self.min_gain,
+                reason: "must be in (0, 1)",
+            });
+        }
+        Kernel::new(&Psf::Gaussian {
+            sigma: self.smoothing,
+        })?;
+        Ok(())
     }
 }
 
@@ -101,13 +120,7 @@ pub fn estimate_gain(
 ) -> Result<Image> {
     check_image(reference, "reference frame", 0)?;
     check_image(frame, "frame", 0)?;
-    if !(config.min_gain.is_finite() && config.min_gain > 0.0 && config.min_gain < 1.0) {
-        return Err(Error::InvalidParameter {
-            name: "min_gain",
-            value: config.min_gain,
-            reason: "must be in (0, 1)",
-        });
-    }
+    config.validate()?;
     let inv = transform.inverse().map_err(|_| Error::DegenerateTransform {
         frame: 0,
         reason: "singular matrix",
@@ -135,9 +148,12 @@ pub fn estimate_gain(
     basis(0.0, 0.0, config.degree, &mut phi);
     let n = phi.len();
     let (mut ata, mut atb) = (vec![0.0f64; n * n], vec![0.0f64; n]);
+    // both images are smoothed over `smoothing` pixels, so samples closer than that
+    // are nearly redundant: fit on a grid of that spacing
+    let stride = (config.smoothing.floor() as usize).max(1);
     let mut used = 0usize;
-    for y in 0..h {
-        for x in 0..w {
+    for y in (0..h).step_by(stride) {
+        for x in (0..w).step_by(stride) {
             let inside = warped.mask.as_ref().is_none_or(|m| m[[y, x]]);
             let rv = r[[y, x]];
             if !inside || rv < MIN_SIGNAL {
@@ -148,11 +164,17 @@ pub fn estimate_gain(
             for i in 0..n {
                 let ai = rv * phi[i];
                 atb[i] += ai * fv;
-                for j in 0..n {
+                // the upper triangle; mirrored below
+                for j in i..n {
                     ata[i * n + j] += ai * rv * phi[j];
                 }
             }
             used += 1;
+        }
+    }
+    for i in 0..n {
+        for j in 0..i {
+            ata[i * n + j] = ata[j * n + i];
         }
     }
     if used < n {
@@ -168,12 +190,31 @@ pub fn estimate_gain(
         reason: "the gain fit is singular (too little overlap or texture)",
     })?;
     let (lo, hi) = (config.min_gain as f32, (1.0 / config.min_gain) as f32);
-    let mut phi = Vec::with_capacity(n);
-    Ok(Image::from_shape_fn((h, w), |(y, x)| {
-        basis(norm(x, w), norm(y, h), config.degree, &mut phi);
-        let g: f64 = phi.iter().zip(&c).map(|(p, c)| p * c).sum();
-        (g as f32).clamp(lo, hi)
-    }))
+    // evaluated per row as a polynomial in ξ whose coefficients depend on η only:
+    // `g = Σ_a ξ^a q_a(η)`, `q_a(η) = Σ_b c_ab η^b`
+    let d = config.degree;
+    let xi_powers: Vec<Vec<f64>> = (0..w)
+        .map(|x| (0..=d).map(|a| norm(x, w).powi(a as i32)).collect())
+        .collect();
+    let mut g = Image::zeros((h, w));
+    let mut q = vec![0.0f64; d + 1];
+    for (y, mut row) in g.rows_mut().into_iter().enumerate() {
+        let eta = norm(y, h);
+        q.iter_mut().for_each(|v| *v = 0.0);
+        // coefficient order of `basis`: total degree t, then b = 0..=t with a = t - b
+        let mut i = 0;
+        for t in 0..=d {
+            for b in 0..=t {
+                q[t - b] += c[i] * eta.powi(b as i32);
+                i += 1;
+            }
+        }
+        for (v, p) in row.iter_mut().zip(&xi_powers) {
+            let s: f64 = q.iter().zip(p).map(|(q, p)| q * p).sum();
+            *v = (s as f32).clamp(lo, hi);
+        }
+    }
+    Ok(g)
 }
 
 #[cfg(test)]

@@ -5,6 +5,7 @@
 use imaging::Image;
 use imaging::geometry::Transform;
 use ndarray::Array2;
+use rayon::prelude::*;
 
 use crate::baseline::bicubic;
 use crate::blur_field::{BlurFieldConfig, estimate_blur_fields, gaussian_sigma};
@@ -85,7 +86,12 @@ pub struct ReconstructionConfig {
     pub operator: OperatorConfig,
     /// Reconstruction algorithm. Default: unregularised robust L1.
     pub solver: Solver,
-    /// Per-frame illumination compensation; `None` (default) = unit gains.
+    /// Per-frame illumination compensation; `None` (default) = unit gains. A frame
+    /// whose gain field cannot be fitted keeps unit gain (its
+    /// [`FrameReport::gain_range`] is `None`). [`ReconstructionConfig::recommended`]
+    /// turns it on: on evenly lit bursts it changes the error by under 0.3 %, with
+    /// exposure flicker or uneven lighting it is what makes the frames agree
+    /// (`examples/illumination.rs`).
     pub illumination: Option<IlluminationConfig>,
     /// Outlier-frame handling.
     pub weighting: FrameWeighting,
@@ -97,10 +103,12 @@ pub struct ReconstructionConfig {
 }
 
 impl ReconstructionConfig {
-    /// The defaults with the recommended solver ([`Solver::recommended`]).
+    /// The defaults with the recommended solver ([`Solver::recommended`]) and
+    /// per-frame illumination compensation ([`ReconstructionConfig::illumination`]).
     pub fn recommended() -> Self {
         Self {
             solver: Solver::recommended(),
+            illumination: Some(IlluminationConfig::default()),
             ..Default::default()
         }
     }
@@ -121,7 +129,8 @@ pub struct FrameReport {
     pub overlap: f64,
     /// RMS of `H_k x - y_k` over the support (grey levels), final estimate.
     pub residual_rms: f64,
-    /// Range `(min, max)` of the estimated gain field, with illumination compensation.
+    /// Range `(min, max)` of the estimated gain field, with illumination compensation
+    /// (`None` for the reference and for a frame whose gain could not be fitted).
     pub gain_range: Option<(f32, f32)>,
     /// Range `(min, max)` of the estimated blur field (sigma, HR pixels), with
     /// blur-field estimation ([`ReconstructionConfig::blur_field`]).
@@ -268,19 +277,25 @@ pub fn reconstruct_with(
             frame: reference,
             reason: "singular matrix",
         })?;
+    // a frame whose gain cannot be fitted (too little overlap or texture) keeps unit
+    // gain: one such frame must not stop the burst, and its residual still tells
+    // the frame weighting whether it fits
     let gains: Vec<Option<Image>> = match &config.illumination {
         None => vec![None; frames.len()],
-        Some(icfg) => frames
-            .iter()
-            .enumerate()
-            .map(|(k, f)| {
-                if k == reference {
-                    return Ok(None);
-                }
-                let rel = transforms[k].compose(&reference_inv);
-                estimate_gain(frames[reference].view(), f.view(), &rel, icfg).map(Some)
-            })
-            .collect::<Result<_>>()?,
+        Some(icfg) => {
+            icfg.validate()?;
+            frames
+                .par_iter()
+                .enumerate()
+                .map(|(k, f)| {
+                    if k == reference {
+                        return None;
+                    }
+                    let rel = transforms[k].compose(&reference_inv);
+                    estimate_gain(frames[reference].view(), f.view(), &rel, icfg).ok()
+                })
+                .collect()
+        }
     };
     let dims: Vec<_> = frames.iter().map(|f| f.dim()).collect();
     let mut op = Operator::new(

@@ -196,6 +196,42 @@ fn illumination_compensation_removes_per_frame_gains() {
 }
 
 #[test]
+fn a_frame_whose_gain_cannot_be_fitted_keeps_unit_gain() {
+    let lr = (48, 48);
+    let b = burst(lr, 1.8, 5, Psf::Gaussian { sigma: 1.0 }, 34);
+    let frames = b.frames.clone();
+    // frame 2 overlaps the reference by a corner of a few pixels: fewer than the
+    // gain polynomial's 15 coefficients
+    let mut transforms = b.transforms.clone();
+    transforms[2] = imaging::geometry::Transform::translation(45.5, 45.5);
+    let cfg = ReconstructionConfig {
+        operator: b.cfg,
+        illumination: Some(Default::default()),
+        ..ReconstructionConfig::recommended()
+    };
+    let out = reconstruct(&frames, &transforms, 0, &cfg).unwrap();
+    assert!(out.frames[2].gain_range.is_none(), "{:?}", out.frames[2]);
+    assert!(
+        out.frames
+            .iter()
+            .enumerate()
+            .all(|(k, f)| k == 0 || k == 2 || f.gain_range.is_some())
+    );
+    // a bad setting is still an error, not a silent unit gain
+    let bad = ReconstructionConfig {
+        illumination: Some(srrecon::illumination::IlluminationConfig {
+            min_gain: 2.0,
+            ..Default::default()
+        }),
+        ..cfg
+    };
+    assert!(matches!(
+        reconstruct(&frames, &transforms, 0, &bad),
+        Err(Error::InvalidParameter { name: "min_gain", .. })
+    ));
+}
+
+#[test]
 fn bad_input_returns_typed_errors() {
     let b = burst((24, 24), 2.0, 3, Psf::None, 1);
     let cfg = ReconstructionConfig {

@@ -1,0 +1,108 @@
+//! What per-frame illumination compensation (`ReconstructionConfig::illumination`,
+//! `srrecon::illumination`) costs on evenly lit bursts and gains on unevenly lit ones,
+//! on scenes that are not the thesis's (`mixed`, `foliage`, `text`, `texture`):
+//! magnification 1.8 with 8 frames (PSF sigma √2 HR px) and 2 with 6 frames (PSF
+//! sigma 1), noise sigma 1, 3 and 6, true transforms, the recommended reconstruction.
+//! Three lightings: even; exposure flicker (each frame but the reference scaled by a
+//! gain drawn in 0.85–1.15, as auto-exposure does); and a different radial point-source
+//! fall-off per frame (darkest/brightest 0.2–0.4, as the thesis's set 3). Prints, per
+//! lighting, the geometric mean of `eps_re / eps_re(bicubic)` without and with
+//! compensation. The truth is the scene as the reference frame sees it.
+//!
+//! ```text
+//! cargo run --release -p srrecon --example illumination
+//! ```
+
+mod support;
+
+use imaging::forward::{ForwardModel, Illumination};
+use imaging::resample::{Psf, resize};
+use imaging::scenes::{Scene, render};
+use imaging::warp::Interpolation;
+use srrecon::baseline::bicubic;
+use srrecon::operator::OperatorConfig;
+use srrecon::{FrameInputs, ReconstructionConfig, Solver, reconstruct_with};
+use support::{HR, eps, simulate};
+
+/// Exposure gain of frame `k` in the flicker lighting (a fixed pseudo-random draw in
+/// 0.85–1.15; the reference keeps 1).
+fn flicker(k: usize) -> f32 {
+    if k == 0 {
+        return 1.0;
+    }
+    let u = ((k as f64 * 0.618_034 + 0.31) % 1.0) as f32;
+    0.85 + 0.3 * u
+}
+
+fn main() {
+    let lightings = ["even", "flicker", "radial"];
+    let mut logs = [[0.0f64; 2]; 3];
+    let mut n = 0.0;
+    for (i, scene) in [Scene::Mixed, Scene::Foliage, Scene::Text, Scene::Texture]
+        .into_iter()
+        .enumerate()
+    {
+        for (scale, psf_sigma, frames) in [(1.8, std::f64::consts::SQRT_2, 8), (2.0, 1.0, 6)] {
+            for sigma in [1.0, 3.0, 6.0] {
+                let seed = 7 + i as u64;
+                let mut line = format!("{scene:?} x{scale} sigma {sigma}:");
+                for (l, lighting) in lightings.iter().enumerate() {
+                    let model = ForwardModel {
+                        frames,
+                        scale,
+                        psf: Psf::Gaussian { sigma: psf_sigma },
+                        noise_sigma: sigma,
+                        seed: seed + 100,
+                        illumination: match *lighting {
+                            "radial" => Illumination::RandomRadial { darkest: (0.2, 0.4) },
+                            _ => Illumination::None,
+                        },
+                        ..Default::default()
+                    };
+                    let mut b = simulate(scene, seed, &model);
+                    if *lighting == "flicker" {
+                        for (k, f) in b.frames.iter_mut().enumerate() {
+                            let g = flicker(k);
+                            f.mapv_inplace(|v| (v * g).clamp(0.0, 255.0));
+                        }
+                    }
+                    if *lighting == "radial" {
+                        let hr = render(scene, HR, seed).expect("render");
+                        let sim = model.simulate(hr.view()).expect("simulate");
+                        let gain = sim.truth[0].gain.as_ref().expect("reference gain");
+                        let up = resize(gain.view(), scale, Interpolation::Bicubic).expect("resize");
+                        let (h, w) = b.truth.dim();
+                        b.truth = &b.truth * &up.slice(ndarray::s![..h, ..w]);
+                    }
+                    let baseline = eps(&bicubic(b.frames[0].view(), scale).expect("bicubic"), &b.truth);
+                    for (c, compensate) in [false, true].into_iter().enumerate() {
+                        let cfg = ReconstructionConfig {
+                            operator: OperatorConfig {
+                                scale,
+                                psf: Psf::Gaussian { sigma: psf_sigma },
+                                ..Default::default()
+                            },
+                            solver: Solver::recommended(),
+                            illumination: compensate.then(Default::default),
+                            ..Default::default()
+                        };
+                        let r = reconstruct_with(&b.frames, &b.transforms, 0, &FrameInputs::default(), &cfg)
+                            .expect("reconstruct");
+                        let e = eps(&r.image, &b.truth) / baseline;
+                        logs[l][c] += e.ln();
+                        line += &format!(" {lighting} {e:.4}{}", if compensate { " |" } else { " ->" });
+                    }
+                }
+                println!("{line}");
+                n += 1.0;
+            }
+        }
+    }
+    for (l, lighting) in lightings.iter().enumerate() {
+        println!(
+            "{lighting}: geometric-mean ratio to bicubic over {n} bursts: without compensation {:.4}, with {:.4}",
+            (logs[l][0] / n).exp(),
+            (logs[l][1] / n).exp()
+        );
+    }
+}
