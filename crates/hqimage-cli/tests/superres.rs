@@ -47,6 +47,28 @@ fn lit_burst(dir: &std::path::Path, gains: &[f32; 4]) -> (Vec<PathBuf>, PathBuf,
     (paths, t, hr)
 }
 
+/// Runs `hqimage superres FRAMES --scale 2 --json --force --out OUT --transforms T
+/// EXTRA...`, which must succeed; returns its JSON object.
+fn superres_json(
+    frames: &[PathBuf],
+    t: &std::path::Path,
+    out: &std::path::Path,
+    extra: &[&str],
+) -> serde_json::Value {
+    let o = bin()
+        .arg("superres")
+        .args(frames)
+        .args(["--scale", "2", "--json", "--force", "--out"])
+        .arg(out)
+        .arg("--transforms")
+        .arg(t)
+        .args(extra)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    serde_json::from_slice(&o.stdout).expect("one JSON object")
+}
+
 #[test]
 fn superres_with_known_transforms_beats_bicubic() {
     let d = scratch("known");
@@ -101,18 +123,7 @@ fn superres_thesis_l1_and_known_noise() {
         &["--cross-validate"][..],
     ] {
         let out = d.join("hr.png");
-        let o = bin()
-            .arg("superres")
-            .args(&frames)
-            .args(["--scale", "2", "--json", "--force", "--out"])
-            .arg(&out)
-            .arg("--transforms")
-            .arg(&t)
-            .args(extra)
-            .output()
-            .unwrap();
-        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-        let v: serde_json::Value = serde_json::from_slice(&o.stdout).expect("one JSON object");
+        let v = superres_json(&frames, &t, &out, extra);
         if extra[0] == "--noise" {
             assert_eq!(v["regularization"]["noise_sigma"], 2.0);
         } else if extra[0] == "--cross-validate" {
@@ -148,18 +159,7 @@ fn superres_compensates_exposure_flicker_by_default() {
     let inner = ndarray::s![6..74, 6..90];
     let run = |extra: &[&str]| {
         let out = d.join("hr.png");
-        let o = bin()
-            .arg("superres")
-            .args(&frames)
-            .args(["--scale", "2", "--json", "--force", "--out"])
-            .arg(&out)
-            .arg("--transforms")
-            .arg(&t)
-            .args(extra)
-            .output()
-            .unwrap();
-        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-        let v: serde_json::Value = serde_json::from_slice(&o.stdout).expect("one JSON object");
+        let v = superres_json(&frames, &t, &out, extra);
         let sr = imaging::io::load_grey(&out).unwrap();
         (
             v,

@@ -15,7 +15,6 @@
 
 mod support;
 
-use imaging::forward::ForwardModel;
 use imaging::resample::Psf;
 use imaging::scenes::Scene;
 use ndarray::Array2;
@@ -23,7 +22,7 @@ use srrecon::baseline::bicubic;
 use srrecon::map::{AUTO_BTV, AUTO_SMOOTHNESS, EDGE_SCALE, MapConfig, Weights, map};
 use srrecon::operator::{Operator, OperatorConfig};
 use srrecon::system::System;
-use support::{Burst, eps, simulate};
+use support::{Burst, Setup, eps, simulate};
 
 struct Case {
     burst: Burst,
@@ -41,16 +40,16 @@ fn case(
     seed: u64,
     psf_error: f64,
 ) -> Case {
-    let model = ForwardModel {
-        frames,
+    let setup = Setup {
+        scene,
+        seed,
         scale,
-        psf: Psf::Gaussian { sigma: psf_sigma },
+        psf_sigma,
+        frames,
         noise_sigma: sigma,
-        seed: seed + 100,
-        ..Default::default()
     };
     Case {
-        burst: simulate(scene, seed, &model),
+        burst: simulate(scene, seed, &setup.model()),
         scale,
         psf: Psf::Gaussian {
             sigma: psf_sigma * psf_error,

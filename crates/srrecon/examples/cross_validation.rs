@@ -18,14 +18,11 @@ mod support;
 
 use std::time::Instant;
 
-use imaging::forward::ForwardModel;
-use imaging::resample::Psf;
-use imaging::scenes::Scene;
 use srrecon::baseline::bicubic;
 use srrecon::map::{AUTO_BTV, CrossValidation, MapConfig};
 use srrecon::operator::OperatorConfig;
 use srrecon::{FrameInputs, ReconstructionConfig, Solver, reconstruct_with};
-use support::{eps, simulate};
+use support::{eps, evaluation_setups, simulate};
 
 fn main() {
     let args: Vec<String> = std::env::args().skip(1).collect();
@@ -45,57 +42,40 @@ fn main() {
         ..defaults
     };
     let (mut log_fixed, mut log_cv, mut t_fixed, mut t_cv, mut n) = (0.0, 0.0, 0.0, 0.0, 0.0);
-    for (i, scene) in [Scene::Mixed, Scene::Foliage, Scene::Text, Scene::Texture]
-        .into_iter()
-        .enumerate()
-    {
-        for (scale, psf_sigma, frames) in [(1.8, std::f64::consts::SQRT_2, 8), (2.0, 1.0, 6)] {
-            for sigma in [1.0, 3.0, 6.0] {
-                let seed = 7 + i as u64;
-                let b = simulate(
-                    scene,
-                    seed,
-                    &ForwardModel {
-                        frames,
-                        scale,
-                        psf: Psf::Gaussian { sigma: psf_sigma },
-                        noise_sigma: sigma,
-                        seed: seed + 100,
-                        ..Default::default()
-                    },
-                );
-                let baseline = eps(&bicubic(b.frames[0].view(), scale).expect("bicubic"), &b.truth);
-                let run = |map: MapConfig| {
-                    let cfg = ReconstructionConfig {
-                        operator: OperatorConfig {
-                            scale,
-                            psf: Psf::Gaussian { sigma: psf_sigma },
-                            ..Default::default()
-                        },
-                        solver: Solver::Map(map),
-                        ..Default::default()
-                    };
-                    let t0 = Instant::now();
-                    let r = reconstruct_with(&b.frames, &b.transforms, 0, &FrameInputs::default(), &cfg)
-                        .expect("reconstruct");
-                    let c = r.solve.map.map_or(f64::NAN, |m| m.btv_constant);
-                    (eps(&r.image, &b.truth) / baseline, c, t0.elapsed().as_secs_f64())
-                };
-                let (fixed, _, tf) = run(MapConfig::default());
-                let (crossed, c, tc) = run(MapConfig {
-                    cross_validation: Some(cv),
+    for setup in evaluation_setups() {
+        let b = simulate(setup.scene, setup.seed, &setup.model());
+        let scale = setup.scale;
+        let baseline = eps(&bicubic(b.frames[0].view(), scale).expect("bicubic"), &b.truth);
+        let run = |map: MapConfig| {
+            let cfg = ReconstructionConfig {
+                operator: OperatorConfig {
+                    scale,
+                    psf: setup.psf(),
                     ..Default::default()
-                });
-                println!(
-                    "{scene:?} x{scale} {frames} frames sigma {sigma}: c_btv {AUTO_BTV} {fixed:.4}  cross-validated {crossed:.4} (c_btv {c:.3})"
-                );
-                log_fixed += fixed.ln();
-                log_cv += crossed.ln();
-                t_fixed += tf;
-                t_cv += tc;
-                n += 1.0;
-            }
-        }
+                },
+                solver: Solver::Map(map),
+                ..Default::default()
+            };
+            let t0 = Instant::now();
+            let r = reconstruct_with(&b.frames, &b.transforms, 0, &FrameInputs::default(), &cfg)
+                .expect("reconstruct");
+            let c = r.solve.map.map_or(f64::NAN, |m| m.btv_constant);
+            (eps(&r.image, &b.truth) / baseline, c, t0.elapsed().as_secs_f64())
+        };
+        let (fixed, _, tf) = run(MapConfig::default());
+        let (crossed, c, tc) = run(MapConfig {
+            cross_validation: Some(cv),
+            ..Default::default()
+        });
+        println!(
+            "{:?} x{scale} {} frames sigma {}: c_btv {AUTO_BTV} {fixed:.4}  cross-validated {crossed:.4} (c_btv {c:.3})",
+            setup.scene, setup.frames, setup.noise_sigma
+        );
+        log_fixed += fixed.ln();
+        log_cv += crossed.ln();
+        t_fixed += tf;
+        t_cv += tc;
+        n += 1.0;
     }
     println!(
         "geometric-mean ratio to bicubic over {n} bursts: fixed {:.4}, cross-validated ({folds} folds, window {max_pixels:?} HR px) {:.4}; mean time {:.2} s vs {:.2} s",

@@ -16,13 +16,13 @@
 mod support;
 
 use imaging::forward::{ForwardModel, Illumination};
-use imaging::resample::{Psf, resize};
-use imaging::scenes::{Scene, render};
+use imaging::resample::resize;
+use imaging::scenes::render;
 use imaging::warp::Interpolation;
 use srrecon::baseline::bicubic;
 use srrecon::operator::OperatorConfig;
 use srrecon::{FrameInputs, ReconstructionConfig, Solver, reconstruct_with};
-use support::{HR, eps, simulate};
+use support::{HR, eps, evaluation_setups, simulate};
 
 /// Exposure gain of frame `k` in the flicker lighting (a fixed pseudo-random draw in
 /// 0.85–1.15; the reference keeps 1).
@@ -38,65 +38,53 @@ fn main() {
     let lightings = ["even", "flicker", "radial"];
     let mut logs = [[0.0f64; 2]; 3];
     let mut n = 0.0;
-    for (i, scene) in [Scene::Mixed, Scene::Foliage, Scene::Text, Scene::Texture]
-        .into_iter()
-        .enumerate()
-    {
-        for (scale, psf_sigma, frames) in [(1.8, std::f64::consts::SQRT_2, 8), (2.0, 1.0, 6)] {
-            for sigma in [1.0, 3.0, 6.0] {
-                let seed = 7 + i as u64;
-                let mut line = format!("{scene:?} x{scale} sigma {sigma}:");
-                for (l, lighting) in lightings.iter().enumerate() {
-                    let model = ForwardModel {
-                        frames,
-                        scale,
-                        psf: Psf::Gaussian { sigma: psf_sigma },
-                        noise_sigma: sigma,
-                        seed: seed + 100,
-                        illumination: match *lighting {
-                            "radial" => Illumination::RandomRadial { darkest: (0.2, 0.4) },
-                            _ => Illumination::None,
-                        },
-                        ..Default::default()
-                    };
-                    let mut b = simulate(scene, seed, &model);
-                    if *lighting == "flicker" {
-                        for (k, f) in b.frames.iter_mut().enumerate() {
-                            let g = flicker(k);
-                            f.mapv_inplace(|v| (v * g).clamp(0.0, 255.0));
-                        }
-                    }
-                    if *lighting == "radial" {
-                        let hr = render(scene, HR, seed).expect("render");
-                        let sim = model.simulate(hr.view()).expect("simulate");
-                        let gain = sim.truth[0].gain.as_ref().expect("reference gain");
-                        let up = resize(gain.view(), scale, Interpolation::Bicubic).expect("resize");
-                        let (h, w) = b.truth.dim();
-                        b.truth = &b.truth * &up.slice(ndarray::s![..h, ..w]);
-                    }
-                    let baseline = eps(&bicubic(b.frames[0].view(), scale).expect("bicubic"), &b.truth);
-                    for (c, compensate) in [false, true].into_iter().enumerate() {
-                        let cfg = ReconstructionConfig {
-                            operator: OperatorConfig {
-                                scale,
-                                psf: Psf::Gaussian { sigma: psf_sigma },
-                                ..Default::default()
-                            },
-                            solver: Solver::recommended(),
-                            illumination: compensate.then(Default::default),
-                            ..Default::default()
-                        };
-                        let r = reconstruct_with(&b.frames, &b.transforms, 0, &FrameInputs::default(), &cfg)
-                            .expect("reconstruct");
-                        let e = eps(&r.image, &b.truth) / baseline;
-                        logs[l][c] += e.ln();
-                        line += &format!(" {lighting} {e:.4}{}", if compensate { " |" } else { " ->" });
-                    }
+    for setup in evaluation_setups() {
+        let scale = setup.scale;
+        let mut line = format!("{:?} x{scale} sigma {}:", setup.scene, setup.noise_sigma);
+        for (l, lighting) in lightings.iter().enumerate() {
+            let model = ForwardModel {
+                illumination: match *lighting {
+                    "radial" => Illumination::RandomRadial { darkest: (0.2, 0.4) },
+                    _ => Illumination::None,
+                },
+                ..setup.model()
+            };
+            let mut b = simulate(setup.scene, setup.seed, &model);
+            if *lighting == "flicker" {
+                for (k, f) in b.frames.iter_mut().enumerate() {
+                    let g = flicker(k);
+                    f.mapv_inplace(|v| (v * g).clamp(0.0, 255.0));
                 }
-                println!("{line}");
-                n += 1.0;
+            }
+            if *lighting == "radial" {
+                let hr = render(setup.scene, HR, setup.seed).expect("render");
+                let sim = model.simulate(hr.view()).expect("simulate");
+                let gain = sim.truth[0].gain.as_ref().expect("reference gain");
+                let up = resize(gain.view(), scale, Interpolation::Bicubic).expect("resize");
+                let (h, w) = b.truth.dim();
+                b.truth = &b.truth * &up.slice(ndarray::s![..h, ..w]);
+            }
+            let baseline = eps(&bicubic(b.frames[0].view(), scale).expect("bicubic"), &b.truth);
+            for (c, compensate) in [false, true].into_iter().enumerate() {
+                let cfg = ReconstructionConfig {
+                    operator: OperatorConfig {
+                        scale,
+                        psf: setup.psf(),
+                        ..Default::default()
+                    },
+                    solver: Solver::recommended(),
+                    illumination: compensate.then(Default::default),
+                    ..Default::default()
+                };
+                let r = reconstruct_with(&b.frames, &b.transforms, 0, &FrameInputs::default(), &cfg)
+                    .expect("reconstruct");
+                let e = eps(&r.image, &b.truth) / baseline;
+                logs[l][c] += e.ln();
+                line += &format!(" {lighting} {e:.4}{}", if compensate { " |" } else { " ->" });
             }
         }
+        println!("{line}");
+        n += 1.0;
     }
     for (l, lighting) in lightings.iter().enumerate() {
         println!(
