@@ -20,7 +20,10 @@
 //! cross-validation over the frames (`srrecon::map`, 3–12 times the time). Each
 //! frame's brightness relative to the reference is compensated by a smooth fitted
 //! gain field (`srrecon::illumination`; JSON `gain_range`) unless
-//! `--no-illumination` is given.
+//! `--no-illumination` is given. Regions of a frame that the reconstruction does not
+//! explain (a moving object) are left out of it pixel by pixel, whole frames that do
+//! not fit are down-weighted or dropped (`srrecon::FrameWeighting`; JSON
+//! `outlier_fraction`, `weight`, `dropped`, `reason`).
 //!
 //! Colour: by default the luma (BT.601 Y) is reconstructed with the multi-frame method
 //! and the chroma (Cb, Cr) of the reference frame is up-scaled bicubically, since the
@@ -322,6 +325,7 @@ pub fn run(args: &SuperresArgs) -> CliResult<()> {
                     "reason": f.report.reason,
                     "blur_sigma_range": f.report.blur_sigma_range.map(|(lo, hi)| [lo, hi]),
                     "gain_range": f.report.gain_range.map(|(lo, hi)| [lo, hi]),
+                    "outlier_fraction": f.report.outlier_fraction,
                 })
             })
             .collect();

@@ -88,14 +88,10 @@ fn superres_with_known_transforms_beats_bicubic() {
     assert_eq!(v["width"], 96);
     assert_eq!(v["height"], 80);
     assert_eq!(v["frames"].as_array().unwrap().len(), 4);
-    // given transforms: nothing registered, so no notes
-    assert!(
-        v["frames"]
-            .as_array()
-            .unwrap()
-            .iter()
-            .all(|f| f.get("registration_note").is_some_and(|n| n.is_null()))
-    );
+    // given transforms: nothing registered, so no notes; a clean burst: nothing masked
+    assert!(v["frames"].as_array().unwrap().iter().all(|f| {
+        f.get("registration_note").is_some_and(|n| n.is_null()) && f["outlier_fraction"] == 0.0
+    }));
     assert_eq!(v["solver"], "map");
     assert!(
         v["regularization"]["noise_sigma"]

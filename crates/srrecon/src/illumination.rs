@@ -5,9 +5,12 @@
 //! smoothed to suppress noise and residual misregistration, the gain is the
 //! polynomial `g(u) = Σ_j c_j φ_j(u)` of total degree `d` in normalised coordinates
 //! that minimises `Σ_u (y_k(u) - g(u) r(u))²` over pixels seen by both frames — a
-//! small linear least-squares problem (15 unknowns for the default `d = 4`). Frames lit
-//! differently then enter the reconstruction as `y_k ≈ g_k ⊙ H_k x`, so they do not
-//! leave blotches in the HR image; `x` keeps the reference's lighting.
+//! small linear least-squares problem (15 unknowns for the default `d = 4`), sampled
+//! every `⌊smoothing⌋` pixels. The fit is refitted twice without the samples whose
+//! residual exceeds three robust standard deviations (1.4826 MAD) of the previous
+//! fit, so that a moving object or an occlusion does not bend the whole field. Frames
+//! lit differently then enter the reconstruction as `y_k ≈ g_k ⊙ H_k x`, so they do
+//! not leave blotches in the HR image; `x` keeps the reference's lighting.
 
 use imaging::Image;
 use imaging::geometry::Transform;
@@ -21,6 +24,17 @@ use crate::psf::{Kernel, Psf, blur};
 /// Warped reference values below this (grey levels) carry too little signal for a
 /// ratio and are left out of the fit.
 const MIN_SIGNAL: f32 = 1.0;
+
+/// Fits of the gain polynomial: the least-squares fit and refits without the
+/// samples it leaves unexplained.
+const GAIN_FIT_ROUNDS: usize = 3;
+
+/// A sample whose residual exceeds this many robust standard deviations is left
+/// out of the next refit.
+const GAIN_FIT_REJECT: f64 = 3.0;
+
+/// Standard deviation of a Gaussian per median absolute deviation.
+const MAD_TO_SIGMA: f64 = 1.4826;
 
 /// A pivot below this fraction of the largest matrix entry counts as zero (the fit
 /// is singular: too little overlap or texture).
@@ -147,20 +161,41 @@ pub fn estimate_gain(
     let mut phi = Vec::new();
     basis(0.0, 0.0, config.degree, &mut phi);
     let n = phi.len();
-    let (mut ata, mut atb) = (vec![0.0f64; n * n], vec![0.0f64; n]);
     // both images are smoothed over `smoothing` pixels, so samples closer than that
     // are nearly redundant: fit on a grid of that spacing
     let stride = (config.smoothing.floor() as usize).max(1);
-    let mut used = 0usize;
+    // (ξ, η, r, f) of every usable sample
+    let mut samples: Vec<[f64; 4]> = Vec::new();
     for y in (0..h).step_by(stride) {
         for x in (0..w).step_by(stride) {
             let inside = warped.mask.as_ref().is_none_or(|m| m[[y, x]]);
             let rv = r[[y, x]];
-            if !inside || rv < MIN_SIGNAL {
-                continue;
+            if inside && rv >= MIN_SIGNAL {
+                samples.push([norm(x, w), norm(y, h), rv as f64, f[[y, x]] as f64]);
             }
-            basis(norm(x, w), norm(y, h), config.degree, &mut phi);
-            let (rv, fv) = (rv as f64, f[[y, x]] as f64);
+        }
+    }
+    if samples.len() < n {
+        return Err(Error::InvalidParameter {
+            name: "illumination overlap (pixels)",
+            value: samples.len() as f64,
+            reason: "too few overlapping, non-dark pixels to fit the gain polynomial",
+        });
+    }
+    let singular = Error::InvalidParameter {
+        name: "illumination degree",
+        value: config.degree as f64,
+        reason: "the gain fit is singular (too little overlap or texture)",
+    };
+    // least squares, then refits without the samples the fit does not explain (a
+    // moving object, an occlusion): they would bend the whole polynomial
+    let mut keep = vec![true; samples.len()];
+    let mut c = Vec::new();
+    for round in 0..GAIN_FIT_ROUNDS {
+        let (mut ata, mut atb) = (vec![0.0f64; n * n], vec![0.0f64; n]);
+        let mut used = 0usize;
+        for (&[xi, eta, rv, fv], _) in samples.iter().zip(&keep).filter(|(_, k)| **k) {
+            basis(xi, eta, config.degree, &mut phi);
             for i in 0..n {
                 let ai = rv * phi[i];
                 atb[i] += ai * fv;
@@ -171,24 +206,40 @@ pub fn estimate_gain(
             }
             used += 1;
         }
-    }
-    for i in 0..n {
-        for j in 0..i {
-            ata[i * n + j] = ata[j * n + i];
+        if used < n {
+            break;
+        }
+        for i in 0..n {
+            for j in 0..i {
+                ata[i * n + j] = ata[j * n + i];
+            }
+        }
+        match solve(ata, atb) {
+            Some(fit) => c = fit,
+            None if round == 0 => return Err(singular),
+            None => break,
+        }
+        if round + 1 == GAIN_FIT_ROUNDS {
+            break;
+        }
+        let residuals: Vec<f64> = samples
+            .iter()
+            .map(|&[xi, eta, rv, fv]| {
+                basis(xi, eta, config.degree, &mut phi);
+                fv - rv * phi.iter().zip(&c).map(|(p, c)| p * c).sum::<f64>()
+            })
+            .collect();
+        let mut abs: Vec<f64> = residuals.iter().map(|v| v.abs()).collect();
+        let mid = abs.len() / 2;
+        let (_, median, _) = abs.select_nth_unstable_by(mid, f64::total_cmp);
+        let scale = MAD_TO_SIGMA * *median;
+        if scale.is_nan() || scale <= 0.0 {
+            break;
+        }
+        for (k, e) in keep.iter_mut().zip(&residuals) {
+            *k = e.abs() <= GAIN_FIT_REJECT * scale;
         }
     }
-    if used < n {
-        return Err(Error::InvalidParameter {
-            name: "illumination overlap (pixels)",
-            value: used as f64,
-            reason: "too few overlapping, non-dark pixels to fit the gain polynomial",
-        });
-    }
-    let c = solve(ata, atb).ok_or(Error::InvalidParameter {
-        name: "illumination degree",
-        value: config.degree as f64,
-        reason: "the gain fit is singular (too little overlap or texture)",
-    })?;
     let (lo, hi) = (config.min_gain as f32, (1.0 / config.min_gain) as f32);
     // evaluated per row as a polynomial in ξ whose coefficients depend on η only:
     // `g = Σ_a ξ^a q_a(η)`, `q_a(η) = Σ_b c_ab η^b`
@@ -221,26 +272,69 @@ pub fn estimate_gain(
 mod tests {
     use super::*;
 
-    #[test]
-    fn recovers_a_smooth_gain_under_motion() {
+    fn gain(x: f64, y: f64) -> f64 {
+        1.0 - 0.3 * ((x - 20.0).powi(2) + (y - 10.0).powi(2)) / 8000.0
+    }
+
+    /// A reference, a frame moved by `t` and lit by [`gain`], optionally with a
+    /// bright block (a moving object) pasted into the frame at `object`.
+    fn pair(t: &Transform, object: Option<(usize, usize)>) -> (Image, Image) {
         let (h, w) = (64, 80);
         let scene = |x: f64, y: f64| 120.0 + 50.0 * (0.3 * x).sin() * (0.23 * y).cos() + 0.3 * x;
         let reference = Image::from_shape_fn((h, w), |(y, x)| scene(x as f64, y as f64) as f32);
-        let t = Transform::translation(1.5, -0.75);
         let inv = t.inverse().unwrap();
-        let gain = |x: f64, y: f64| 1.0 - 0.3 * ((x - 20.0).powi(2) + (y - 10.0).powi(2)) / 8000.0;
         let frame = Image::from_shape_fn((h, w), |(y, x)| {
+            if let Some((y0, x0)) = object
+                && (y0..y0 + 14).contains(&y)
+                && (x0..x0 + 14).contains(&x)
+            {
+                return 250.0;
+            }
             let (u, v) = inv.apply(x as f64, y as f64).unwrap();
             (gain(x as f64, y as f64) * scene(u, v)) as f32
         });
-        let g = estimate_gain(reference.view(), frame.view(), &t, &IlluminationConfig::default()).unwrap();
+        (reference, frame)
+    }
+
+    /// The largest gain error at least `margin` pixels inside the frame and, with an
+    /// object, at least that far from it.
+    fn worst_error(g: &Image, object: Option<(usize, usize)>, margin: usize) -> f64 {
+        let (h, w) = g.dim();
         let mut worst = 0.0f64;
-        for y in 4..h - 4 {
-            for x in 4..w - 4 {
+        for y in margin..h - margin {
+            for x in margin..w - margin {
+                if let Some((y0, x0)) = object
+                    && y + margin >= y0
+                    && y < y0 + 14 + margin
+                    && x + margin >= x0
+                    && x < x0 + 14 + margin
+                {
+                    continue;
+                }
                 worst = worst.max((g[[y, x]] as f64 - gain(x as f64, y as f64)).abs());
             }
         }
+        worst
+    }
+
+    #[test]
+    fn recovers_a_smooth_gain_under_motion() {
+        let t = Transform::translation(1.5, -0.75);
+        let (reference, frame) = pair(&t, None);
+        let g = estimate_gain(reference.view(), frame.view(), &t, &IlluminationConfig::default()).unwrap();
+        let worst = worst_error(&g, None, 4);
         assert!(worst < 0.02, "worst gain error {worst}");
+    }
+
+    #[test]
+    fn a_moving_object_does_not_bend_the_gain() {
+        let t = Transform::translation(1.5, -0.75);
+        let object = Some((30, 40));
+        let (reference, frame) = pair(&t, object);
+        let g = estimate_gain(reference.view(), frame.view(), &t, &IlluminationConfig::default()).unwrap();
+        // measured 0.007; the plain least-squares fit (one round) was off by 0.20
+        let worst = worst_error(&g, object, 4);
+        assert!(worst < 0.02, "worst gain error {worst} away from the object");
     }
 
     #[test]

@@ -1,6 +1,24 @@
 //! Multi-frame reconstruction from frames with known transforms: builds the operator,
 //! optionally compensates illumination, solves, and down-weights or drops frames that
 //! the model does not explain (bad registration, outliers), reporting every frame.
+//!
+//! Between those, regions of a frame that the estimate does not explain — a moving
+//! object, a local misregistration — are left out pixel by pixel
+//! ([`FrameWeighting::pixel_outlier_above`]): a pixel whose local residual RMS is
+//! far above the burst's median is given data weight 0, and the masks are made
+//! again from the estimate solved without them until they settle (at most four
+//! rounds), since the first estimate is pulled towards the outliers. A frame with an
+//! object in it then still contributes everywhere else, and a burst in which every
+//! frame has some local motion (where no frame is an outlier as a whole) does not
+//! leave ghosts. Measured on the examples' 24 evaluation bursts
+//! (`examples/moving_objects.rs`, geometric mean of `eps_re / bicubic`): 0.6139 with
+//! and without masks on clean bursts; with a 24 x 24 LR-pixel object in two frames
+//! 0.6153 against 0.6309 weighting whole frames only; with one in every frame but the
+//! reference 0.6454 against 0.9214. The threshold (6 x the median) is high because
+//! a systematic model error looks alike: on the thesis's set 2 (every frame blurred
+//! differently) reconstructed with one PSF, the ratio at σ 1 moves from 0.644 to
+//! 0.645 (`cargo xtask tables`; there the blur fields of [`crate::blur_field`] are
+//! the remedy, and with them nothing changes).
 
 use imaging::Image;
 use imaging::geometry::Transform;
@@ -64,6 +82,19 @@ pub struct FrameWeighting {
     /// Frames whose support covers less than this fraction of their pixels are
     /// dropped before solving. Default 0.25.
     pub min_overlap: f64,
+    /// Pixels of a frame (other than the reference) whose local residual RMS exceeds
+    /// this multiple of the burst's median local residual are left out (data weight
+    /// 0), so that a moving object or a local misregistration costs that region
+    /// of the frame instead of the whole frame; `None`: whole frames only. The local
+    /// residual is `sqrt(G * e² / G * 1)` over the support, `G` a Gaussian of
+    /// [`FrameWeighting::outlier_smoothing`] LR pixels; a frame is masked only when
+    /// at least 0.5 % of it is outlying (scattered pixels are left to the robust data
+    /// term). Default 6.
+    pub pixel_outlier_above: Option<f64>,
+    /// Standard deviation (LR pixels) of the Gaussian over which a pixel's local
+    /// residual is measured; the left-out region extends that far beyond the pixels
+    /// above the threshold. Default 1.5.
+    pub outlier_smoothing: f64,
 }
 
 impl Default for FrameWeighting {
@@ -73,6 +104,8 @@ impl Default for FrameWeighting {
             downweight_above: 1.5,
             drop_above: 3.0,
             min_overlap: 0.25,
+            pixel_outlier_above: Some(6.0),
+            outlier_smoothing: 1.5,
         }
     }
 }
@@ -135,6 +168,9 @@ pub struct FrameReport {
     /// Range `(min, max)` of the estimated blur field (sigma, HR pixels), with
     /// blur-field estimation ([`ReconstructionConfig::blur_field`]).
     pub blur_sigma_range: Option<(f32, f32)>,
+    /// Fraction of the frame's supported pixels left out as local outliers
+    /// ([`FrameWeighting::pixel_outlier_above`]).
+    pub outlier_fraction: f64,
 }
 
 /// The result of a reconstruction.
@@ -242,10 +278,14 @@ pub fn reconstruct_with(
         }
     }
     let wcfg = &config.weighting;
+    let pixel = wcfg.pixel_outlier_above.map(|t| ("pixel_outlier_above", t));
     for (name, v) in [
         ("downweight_above", wcfg.downweight_above),
         ("drop_above", wcfg.drop_above),
-    ] {
+    ]
+    .into_iter()
+    .chain(pixel)
+    {
         if !(v.is_finite() && v >= 1.0) {
             return Err(Error::InvalidParameter {
                 name,
@@ -260,6 +300,13 @@ pub fn reconstruct_with(
             value: wcfg.min_overlap,
             reason: "must be in [0, 1]",
         });
+    }
+    if wcfg.pixel_outlier_above.is_some() {
+        imaging::blur::gaussian_kernel(wcfg.outlier_smoothing).map_err(|_| Error::InvalidParameter {
+            name: "outlier_smoothing",
+            value: wcfg.outlier_smoothing,
+            reason: "must be a valid Gaussian sigma (finite, >= 0)",
+        })?;
     }
     if let Some(b) = &config.blur_field
         && inputs.blur_sigma.is_none()
@@ -310,7 +357,7 @@ pub fn reconstruct_with(
         op.set_blur_fields(&views)?;
     }
 
-    let supports: Vec<Array2<f32>> = (0..frames.len())
+    let mut supports: Vec<Array2<f32>> = (0..frames.len())
         .map(|k| op.support(k).unwrap_or_else(|| Array2::zeros(dims[k])))
         .collect();
     let mut reports: Vec<FrameReport> = supports
@@ -332,25 +379,30 @@ pub fn reconstruct_with(
                 residual_rms: f64::NAN,
                 gain_range: gains[k].as_ref().map(value_range),
                 blur_sigma_range: None,
+                outlier_fraction: 0.0,
             }
         })
         .collect();
 
     // per-pixel data weights: the support scaled by each frame's weight
-    let data_weights = |reports: &[FrameReport]| -> Vec<Array2<f32>> {
+    let data_weights = |supports: &[Array2<f32>], reports: &[FrameReport]| -> Vec<Array2<f32>> {
         supports
             .iter()
             .zip(reports)
             .map(|(s, r)| s.mapv(|v| v * r.weight as f32))
             .collect()
     };
-    let solve = |op: &Operator, reports: &[FrameReport], solver: &Solver| -> Result<(Image, SolveReport)> {
+    let solve = |op: &Operator,
+                 supports: &[Array2<f32>],
+                 reports: &[FrameReport],
+                 solver: &Solver|
+     -> Result<(Image, SolveReport)> {
         if reports.iter().all(|r| r.weight == 0.0) {
             return Err(Error::NoUsableFrames(
                 "every frame was dropped (overlap or registration)",
             ));
         }
-        let weights = data_weights(reports);
+        let weights = data_weights(supports, reports);
         let system = System::new(op, frames, &weights)?;
         match solver {
             Solver::LeastSquares(c) => least_squares(&system, x0.view(), c),
@@ -360,7 +412,7 @@ pub fn reconstruct_with(
     };
     let windowed = windowed_cross_validation(frames, transforms, reference, inputs, config, &reports)?;
     let first = windowed.as_ref().map_or(config.solver, |(s, _)| *s);
-    let (mut x, mut report) = solve(&op, &reports, &first)?;
+    let (mut x, mut report) = solve(&op, &supports, &reports, &first)?;
     let mut passes = 1;
     // Later passes keep a cross-validated c_λ: blur fields are fitted to every frame
     // and re-weighting follows the residuals of all of them, so a held-out frame would
@@ -377,13 +429,14 @@ pub fn reconstruct_with(
         }
         (solver, _) => *solver,
     };
-    let solve_again = |op: &Operator, reports: &[FrameReport]| -> Result<(Image, SolveReport)> {
-        let (x, mut report) = solve(op, reports, &later)?;
-        if let Some(m) = report.map.as_mut() {
-            m.cross_validation = cross_validation;
-        }
-        Ok((x, report))
-    };
+    let solve_again =
+        |op: &Operator, supports: &[Array2<f32>], reports: &[FrameReport]| -> Result<(Image, SolveReport)> {
+            let (x, mut report) = solve(op, supports, reports, &later)?;
+            if let Some(m) = report.map.as_mut() {
+                m.cross_validation = cross_validation;
+            }
+            Ok((x, report))
+        };
     if let Some(bcfg) = &config.blur_field
         && inputs.blur_sigma.is_none()
     {
@@ -397,7 +450,7 @@ pub fn reconstruct_with(
                 transforms,
                 reference,
                 Some(&gains),
-                &data_weights(&reports),
+                &data_weights(&supports, &reports),
                 &x,
                 &config.operator,
                 bcfg,
@@ -414,15 +467,15 @@ pub fn reconstruct_with(
             for (rep, f) in reports.iter_mut().zip(&fields) {
                 rep.blur_sigma_range = Some(value_range(f));
             }
-            (x, report) = solve_again(&op, &reports)?;
+            (x, report) = solve_again(&op, &supports, &reports)?;
             passes += 1;
         }
     }
-    let rms = |x: &Image| -> Vec<f64> {
+    let rms = |x: &Image, supports: &[Array2<f32>]| -> Vec<f64> {
         let sim = op.forward_unchecked(x.view());
         sim.iter()
             .zip(frames)
-            .zip(&supports)
+            .zip(supports)
             .map(|((s, y), w)| {
                 let (mut sse, mut n) = (0.0f64, 0.0f64);
                 ndarray::Zip::from(s).and(y).and(w).for_each(|s, y, w| {
@@ -433,12 +486,65 @@ pub fn reconstruct_with(
             })
             .collect()
     };
-    let mut residuals = rms(&x);
+    let mut residuals = rms(&x, &supports);
     let active: Vec<usize> = reports
         .iter()
         .filter(|r| r.weight > 0.0)
         .map(|r| r.index)
         .collect();
+    let mut masked = false;
+    if wcfg.enabled
+        && active.len() >= 3
+        && let Some(t) = wcfg.pixel_outlier_above
+    {
+        // the first estimate is pulled towards the outliers, which raises the
+        // residuals around them too: mask, solve, and mask again from the original
+        // supports with the cleaner estimate, until the masks settle
+        let base = supports.clone();
+        for _ in 0..OUTLIER_ROUNDS {
+            let sim = op.forward_unchecked(x.view());
+            let local = local_residuals(&sim, frames, &base, wcfg.outlier_smoothing)?;
+            let Some(level) = median_local_residual(&local, &base, &active) else {
+                break;
+            };
+            let mut changed = false;
+            for &k in active.iter().filter(|&&k| k != reference) {
+                let mut support = base[k].clone();
+                ndarray::Zip::from(&mut support).and(&local[k]).for_each(|w, &r| {
+                    if (r as f64) > t * level {
+                        *w = 0.0;
+                    }
+                });
+                let (before, after) = (sum(&base[k]), sum(&support));
+                let fraction = if before > 0.0 { 1.0 - after / before } else { 0.0 };
+                // a few scattered pixels are left to the robust data term: masking
+                // them would cost solves and change nothing
+                let fraction = if fraction < MIN_OUTLIER_FRACTION {
+                    support.assign(&base[k]);
+                    0.0
+                } else {
+                    fraction
+                };
+                reports[k].outlier_fraction = fraction;
+                masked |= fraction > 0.0;
+                if fraction > MAX_OUTLIER_FRACTION {
+                    // mostly unexplained: a foreign or misregistered frame, dropped
+                    // whole (by the frame weighting below, on its full support)
+                    support.assign(&base[k]);
+                }
+                changed |= support != supports[k];
+                supports[k] = support;
+            }
+            if !changed {
+                break;
+            }
+            (x, report) = solve_again(&op, &supports, &reports)?;
+            passes += 1;
+        }
+        if masked {
+            residuals = rms(&x, &supports);
+        }
+    }
     if wcfg.enabled && active.len() >= 3 {
         let mut vals: Vec<f64> = active
             .iter()
@@ -470,9 +576,9 @@ pub fn reconstruct_with(
             }
         }
         if changed {
-            (x, report) = solve_again(&op, &reports)?;
+            (x, report) = solve_again(&op, &supports, &reports)?;
             passes += 1;
-            residuals = rms(&x);
+            residuals = rms(&x, &supports);
         }
     }
     for (rep, r) in reports.iter_mut().zip(residuals) {
@@ -484,6 +590,70 @@ pub fn reconstruct_with(
         solve: report,
         passes,
     })
+}
+
+/// Most rounds of [`FrameWeighting::pixel_outlier_above`] (masks from the current
+/// estimate, then a solve with them), stopping early once the masks settle.
+const OUTLIER_ROUNDS: usize = 4;
+
+/// Smallest fraction of a frame's support that [`FrameWeighting::pixel_outlier_above`]
+/// masks; fewer outlying pixels are left to the robust data term.
+const MIN_OUTLIER_FRACTION: f64 = 0.005;
+
+/// A frame with more than this fraction outlying is not masked but left to the frame
+/// weighting, whose residual over its whole support then drops it.
+const MAX_OUTLIER_FRACTION: f64 = 0.5;
+
+/// Sum of an image's values.
+fn sum(a: &Array2<f32>) -> f64 {
+    a.iter().map(|&v| v as f64).sum()
+}
+
+/// Per frame, the local residual RMS `sqrt(G * (w e²) / G * w)` of `e = sim - y`
+/// over the support `w` (`G` a Gaussian of `sigma` pixels); 0 where `G * w` is 0.
+fn local_residuals(
+    sim: &[Image],
+    frames: &[Image],
+    supports: &[Array2<f32>],
+    sigma: f64,
+) -> Result<Vec<Image>> {
+    sim.par_iter()
+        .zip(frames)
+        .zip(supports)
+        .map(|((s, y), w)| {
+            let e2 = ndarray::Zip::from(s)
+                .and(y)
+                .and(w)
+                .map_collect(|s, y, w| w * (s - y) * (s - y));
+            let num = imaging::blur::gaussian_blur(e2.view(), sigma)?;
+            let den = imaging::blur::gaussian_blur(w.view(), sigma)?;
+            Ok(ndarray::Zip::from(&num)
+                .and(&den)
+                .map_collect(|n, d| if *d > 1e-3 { (n / d).max(0.0).sqrt() } else { 0.0 }))
+        })
+        .collect()
+}
+
+/// The median of the local residuals over the supported pixels of the `active`
+/// frames (`None` if there are none, or it is 0).
+fn median_local_residual(local: &[Image], supports: &[Array2<f32>], active: &[usize]) -> Option<f64> {
+    let mut v: Vec<f32> = active
+        .iter()
+        .flat_map(|&k| {
+            local[k]
+                .iter()
+                .zip(supports[k].iter())
+                .filter(|(_, w)| **w > 0.5)
+                .map(|(r, _)| *r)
+        })
+        .filter(|r| r.is_finite())
+        .collect();
+    if v.is_empty() {
+        return None;
+    }
+    let mid = v.len() / 2;
+    let (_, m, _) = v.select_nth_unstable_by(mid, f32::total_cmp);
+    (*m > 0.0).then_some(*m as f64)
 }
 
 /// Frames of a cross-validation window are cropped to the window's image plus this

@@ -355,3 +355,65 @@ fn robust_btv_descends_and_conjugate_gradients_go_further() {
     );
     assert!(e_sd < e0 && e_cg < e0);
 }
+
+/// Pastes a bright block (a moving object) of `side` LR pixels at `(y0, x0)`.
+fn paste_object(frame: &mut Image, (y0, x0): (usize, usize), side: usize) {
+    for y in y0..y0 + side {
+        for x in x0..x0 + side {
+            frame[[y, x]] = 235.0;
+        }
+    }
+}
+
+#[test]
+fn moving_objects_are_masked_pixel_by_pixel() {
+    let lr = (64, 64);
+    let b = burst(lr, 2.0, 6, Psf::Gaussian { sigma: 1.0 }, 41);
+    let frames: Vec<Image> = b
+        .frames
+        .iter()
+        .enumerate()
+        .map(|(k, f)| add_noise(f, 2.0, 70 + k as u64))
+        .collect();
+    // an object moving slowly through every frame but the reference, so that
+    // several frames are wrong at the same place, and no frame is an outlier as a whole
+    let mut moving = frames.clone();
+    for (k, f) in moving.iter_mut().enumerate().skip(1) {
+        paste_object(f, (16 + 3 * k, 18 + 2 * k), 16);
+    }
+    let masks = ReconstructionConfig {
+        operator: b.cfg,
+        ..ReconstructionConfig::recommended()
+    };
+    let mut whole = masks;
+    whole.weighting.pixel_outlier_above = None;
+    let clean = reconstruct(&frames, &b.transforms, 0, &masks).unwrap();
+    let with_masks = reconstruct(&moving, &b.transforms, 0, &masks).unwrap();
+    let whole_frames = reconstruct(&moving, &b.transforms, 0, &whole).unwrap();
+    let e = |r: &srrecon::Reconstruction| rmse_inner(&r.image, &b.hr, MARGIN);
+    let (e_clean, e_masks, e_whole) = (e(&clean), e(&with_masks), e(&whole_frames));
+    eprintln!(
+        "clean {e_clean:.3}  masks {e_masks:.3}  whole frames only {e_whole:.3}; masked {:?}",
+        with_masks
+            .frames
+            .iter()
+            .map(|f| f.outlier_fraction)
+            .collect::<Vec<_>>()
+    );
+    // where the objects pass, fewer frames carry data: some loss is expected
+    // (measured 3.90 clean, 4.34 with masks, 22.6 whole frames only)
+    assert!(e_masks < 1.3 * e_clean, "masks {e_masks} vs clean {e_clean}");
+    assert!(
+        e_masks < 0.5 * e_whole,
+        "masks {e_masks} vs whole frames {e_whole}"
+    );
+    // each object covers 256 / 4096 = 6.3 % of its frame; the mask extends a few
+    // pixels around it, and nothing is masked on the clean burst
+    for f in &with_masks.frames[1..] {
+        assert!(
+            !f.dropped && f.outlier_fraction > 0.05 && f.outlier_fraction < 0.22,
+            "{f:?}"
+        );
+    }
+    assert!(clean.frames.iter().all(|f| f.outlier_fraction < 0.005));
+}
