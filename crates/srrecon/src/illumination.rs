@@ -164,14 +164,17 @@ pub fn estimate_gain(
     // both images are smoothed over `smoothing` pixels, so samples closer than that
     // are nearly redundant: fit on a grid of that spacing
     let stride = (config.smoothing.floor() as usize).max(1);
-    // (ξ, η, r, f) of every usable sample
-    let mut samples: Vec<[f64; 4]> = Vec::new();
+    // (r, f) of every usable sample, and its basis values (`n` per sample)
+    let mut samples: Vec<(f64, f64)> = Vec::new();
+    let mut phis: Vec<f64> = Vec::new();
     for y in (0..h).step_by(stride) {
         for x in (0..w).step_by(stride) {
             let inside = warped.mask.as_ref().is_none_or(|m| m[[y, x]]);
             let rv = r[[y, x]];
             if inside && rv >= MIN_SIGNAL {
-                samples.push([norm(x, w), norm(y, h), rv as f64, f[[y, x]] as f64]);
+                samples.push((rv as f64, f[[y, x]] as f64));
+                basis(norm(x, w), norm(y, h), config.degree, &mut phi);
+                phis.extend_from_slice(&phi);
             }
         }
     }
@@ -194,8 +197,8 @@ pub fn estimate_gain(
     for round in 0..GAIN_FIT_ROUNDS {
         let (mut ata, mut atb) = (vec![0.0f64; n * n], vec![0.0f64; n]);
         let mut used = 0usize;
-        for (&[xi, eta, rv, fv], _) in samples.iter().zip(&keep).filter(|(_, k)| **k) {
-            basis(xi, eta, config.degree, &mut phi);
+        let kept = samples.iter().zip(phis.chunks_exact(n)).zip(&keep);
+        for ((&(rv, fv), phi), _) in kept.filter(|(_, k)| **k) {
             for i in 0..n {
                 let ai = rv * phi[i];
                 atb[i] += ai * fv;
@@ -224,10 +227,8 @@ pub fn estimate_gain(
         }
         let residuals: Vec<f64> = samples
             .iter()
-            .map(|&[xi, eta, rv, fv]| {
-                basis(xi, eta, config.degree, &mut phi);
-                fv - rv * phi.iter().zip(&c).map(|(p, c)| p * c).sum::<f64>()
-            })
+            .zip(phis.chunks_exact(n))
+            .map(|(&(rv, fv), phi)| fv - rv * phi.iter().zip(&c).map(|(p, c)| p * c).sum::<f64>())
             .collect();
         let mut abs: Vec<f64> = residuals.iter().map(|v| v.abs()).collect();
         let mid = abs.len() / 2;
@@ -332,7 +333,7 @@ mod tests {
         let object = Some((30, 40));
         let (reference, frame) = pair(&t, object);
         let g = estimate_gain(reference.view(), frame.view(), &t, &IlluminationConfig::default()).unwrap();
-        // measured 0.007; the plain least-squares fit (one round) was off by 0.20
+        // measured 0.007; a build with one round (the plain least-squares fit) gave 0.20
         let worst = worst_error(&g, object, 4);
         assert!(worst < 0.02, "worst gain error {worst} away from the object");
     }

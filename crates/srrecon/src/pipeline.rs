@@ -61,7 +61,7 @@ impl Registrar for register::Config {
     /// its registration is defined only modulo the repeat. The frames of a burst
     /// move little, so such a frame is registered again from the identity (or from
     /// [`register::Config::initial`]) with the periodicity check off, and the result
-    /// is kept only if it moves no corner of the frame by more than
+    /// is kept only if it moves no corner (nor the centre) of the frame by more than
     /// [`PERIODIC_MAX_MOTION`] of the repeat length — the alias nearest the start,
     /// which is the right one for a burst; a larger motion keeps the refusal.
     fn register_burst_frame(
@@ -71,19 +71,7 @@ impl Registrar for register::Config {
     ) -> std::result::Result<(register::Registration, Option<String>), String> {
         match register::register(reference, moving, self) {
             Ok(r) => Ok((r, None)),
-            Err(register::Error::AmbiguousTexture {
-                which,
-                strength,
-                lag_x,
-                lag_y,
-            }) => {
-                let refused = register::Error::AmbiguousTexture {
-                    which,
-                    strength,
-                    lag_x,
-                    lag_y,
-                }
-                .to_string();
+            Err(refused @ register::Error::AmbiguousTexture { lag_x, lag_y, .. }) => {
                 let start = self.initial.unwrap_or_else(Transform::identity);
                 let mut local = self.clone();
                 local.initial = Some(start);
@@ -91,7 +79,11 @@ impl Registrar for register::Config {
                 local.phase.max_periodicity = 1.0;
                 let reg = register::register(reference, moving, &local).map_err(|e| e.to_string())?;
                 let period = lag_x.hypot(lag_y);
-                let motion = corner_motion(&reg.transform, &start, reference.dim());
+                let relative = start
+                    .inverse()
+                    .map(|s| reg.transform.compose(&s))
+                    .map_err(|e| e.to_string())?;
+                let motion = register::motion::max_corner_displacement(&relative, reference.dim());
                 if motion <= PERIODIC_MAX_MOTION * period {
                     Ok((
                         reg,
@@ -110,19 +102,6 @@ impl Registrar for register::Config {
             Err(e) => Err(e.to_string()),
         }
     }
-}
-
-/// The largest distance between the images of the frame's corners under `a` and `b`,
-/// pixels (infinite if either cannot map a corner).
-fn corner_motion(a: &Transform, b: &Transform, (rows, cols): (usize, usize)) -> f64 {
-    let (w, h) = (cols.saturating_sub(1) as f64, rows.saturating_sub(1) as f64);
-    [(0.0, 0.0), (w, 0.0), (0.0, h), (w, h)]
-        .iter()
-        .map(|&(x, y)| match (a.try_apply(x, y), b.try_apply(x, y)) {
-            (Some(u), Some(v)) => (u.0 - v.0).hypot(u.1 - v.1),
-            _ => f64::INFINITY,
-        })
-        .fold(0.0, f64::max)
 }
 
 /// Parameters of [`Pipeline`].

@@ -168,8 +168,9 @@ pub struct FrameReport {
     /// Range `(min, max)` of the estimated blur field (sigma, HR pixels), with
     /// blur-field estimation ([`ReconstructionConfig::blur_field`]).
     pub blur_sigma_range: Option<(f32, f32)>,
-    /// Fraction of the frame's supported pixels left out as local outliers
-    /// ([`FrameWeighting::pixel_outlier_above`]).
+    /// Fraction of the frame's supported pixels found to be local outliers
+    /// ([`FrameWeighting::pixel_outlier_above`]) and left out; above one half the
+    /// frame is not masked but dropped whole by the frame weighting.
     pub outlier_fraction: f64,
 }
 
@@ -492,7 +493,6 @@ pub fn reconstruct_with(
         .filter(|r| r.weight > 0.0)
         .map(|r| r.index)
         .collect();
-    let mut masked = false;
     if wcfg.enabled
         && active.len() >= 3
         && let Some(t) = wcfg.pixel_outlier_above
@@ -501,6 +501,7 @@ pub fn reconstruct_with(
         // residuals around them too: mask, solve, and mask again from the original
         // supports with the cleaner estimate, until the masks settle
         let base = supports.clone();
+        let mut solved = false;
         for _ in 0..OUTLIER_ROUNDS {
             let sim = op.forward_unchecked(x.view());
             let local = local_residuals(&sim, frames, &base, wcfg.outlier_smoothing)?;
@@ -526,7 +527,6 @@ pub fn reconstruct_with(
                     fraction
                 };
                 reports[k].outlier_fraction = fraction;
-                masked |= fraction > 0.0;
                 if fraction > MAX_OUTLIER_FRACTION {
                     // mostly unexplained: a foreign or misregistered frame, dropped
                     // whole (by the frame weighting below, on its full support)
@@ -540,8 +540,9 @@ pub fn reconstruct_with(
             }
             (x, report) = solve_again(&op, &supports, &reports)?;
             passes += 1;
+            solved = true;
         }
-        if masked {
+        if solved {
             residuals = rms(&x, &supports);
         }
     }
