@@ -14,8 +14,11 @@
 //! from the frames, or given with `--noise SIGMA`), solved to convergence; `--solver l1`
 //! is the thesis's unregularised robust L1 reconstruction after Farsiu et al. (its
 //! Table 3.3 setting), which amplifies noise on noisy bursts. The imaging model's PSF
-//! is a Gaussian of `--psf SIGMA` HR pixels (default 1); `--blur-field` estimates how
-//! each frame's blur varies around it over the image (`srrecon::blur_field`);
+//! is a Gaussian of `--psf SIGMA` HR pixels; by default (`--psf auto`) its width is
+//! estimated from the frames' power spectrum and half the fitted blur is used
+//! (`srrecon::blind_psf`: an assumed PSF wider than the real one makes the result
+//! ring, a narrower one only leaves part of the blur in; JSON `psf`); `--blur-field`
+//! estimates how each frame's blur varies around it over the image (`srrecon::blur_field`);
 //! `--cross-validate` chooses the map solver's regularisation weight per burst by
 //! cross-validation over the frames (`srrecon::map`, 3–12 times the time). Each
 //! frame's brightness relative to the reference is compensated by a smooth fitted
@@ -39,6 +42,7 @@ use imaging::warp::Interpolation;
 use imaging::{ColorImage, Image, Model};
 use ndarray::{Array3, Axis};
 use register::Method;
+use srrecon::blind_psf::BlindPsfConfig;
 use srrecon::blur_field::BlurFieldConfig;
 use srrecon::illumination::IlluminationConfig;
 use srrecon::map::{CrossValidation, MapConfig, NoiseLevel};
@@ -55,6 +59,25 @@ pub enum Channels {
     Luma,
     /// Every RGB channel by super-resolution.
     All,
+}
+
+/// The PSF of `hqimage superres`: given, or estimated from the frames.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum PsfChoice {
+    /// Estimated blindly (`srrecon::blind_psf`).
+    Auto,
+    /// A Gaussian of this standard deviation, HR pixels.
+    Sigma(f64),
+}
+
+fn parse_psf(v: &str) -> Result<PsfChoice, String> {
+    if v.eq_ignore_ascii_case("auto") {
+        return Ok(PsfChoice::Auto);
+    }
+    match v.parse::<f64>() {
+        Ok(s) if s.is_finite() && s > 0.0 => Ok(PsfChoice::Sigma(s)),
+        _ => Err(format!("{v} is neither `auto` nor a finite number > 0")),
+    }
 }
 
 /// The reconstruction method of `hqimage superres`.
@@ -98,9 +121,12 @@ pub struct SuperresArgs {
     /// solver; default: estimated from the frames.
     #[arg(long, value_name = "SIGMA")]
     pub noise: Option<f64>,
-    /// Gaussian PSF of the imaging model: standard deviation in output (HR) pixels.
-    #[arg(long = "psf", value_name = "SIGMA", default_value_t = 1.0)]
-    pub psf_sigma: f64,
+    /// Gaussian PSF of the imaging model: standard deviation in output (HR) pixels, or
+    /// `auto` to estimate it from the frames' spectrum and use half the fitted blur
+    /// (a PSF assumed too wide makes the result ring; one too narrow only leaves part
+    /// of the blur in)
+    #[arg(long = "psf", value_name = "SIGMA|auto", default_value = "auto", value_parser = parse_psf)]
+    pub psf: PsfChoice,
     /// Estimate a smoothly varying blur per frame around the PSF (frames blurred
     /// differently: focus breathing, lens softness towards the corners).
     #[arg(long)]
@@ -210,12 +236,6 @@ pub fn run(args: &SuperresArgs) -> CliResult<()> {
             "--cross-validate applies to --solver map only".into(),
         ));
     }
-    if !(args.psf_sigma.is_finite() && args.psf_sigma > 0.0) {
-        return Err(CliError::Usage(format!(
-            "--psf {} must be finite and > 0",
-            args.psf_sigma
-        )));
-    }
     let inputs: Vec<&Path> = args.frames.iter().map(PathBuf::as_path).collect();
     check_output(&args.out, &inputs, args.force)?;
     let colour: Vec<ColorImage> = args
@@ -238,9 +258,10 @@ pub fn run(args: &SuperresArgs) -> CliResult<()> {
     };
     cfg.registration = register::Config::new(args.method, args.model);
     cfg.reconstruction.operator.scale = args.scale;
-    cfg.reconstruction.operator.psf = Psf::Gaussian {
-        sigma: args.psf_sigma,
-    };
+    match args.psf {
+        PsfChoice::Sigma(sigma) => cfg.reconstruction.operator.psf = Psf::Gaussian { sigma },
+        PsfChoice::Auto => cfg.blind_psf = Some(BlindPsfConfig::default()),
+    }
     cfg.reconstruction.blur_field = args.blur_field.then(BlurFieldConfig::default);
     cfg.reconstruction.illumination = (!args.no_illumination).then(IlluminationConfig::default);
     cfg.reconstruction.solver = match args.solver {
@@ -254,7 +275,7 @@ pub fn run(args: &SuperresArgs) -> CliResult<()> {
             Solver::Map(m)
         }
     };
-    let pipeline = Pipeline::new(cfg);
+    let pipeline = Pipeline::new(cfg.clone());
     let t0 = Instant::now();
     let pb = crate::progress::bar(grey.len() as u64, "super-resolving");
     let luma: PipelineOutput = match &args.transforms {
@@ -285,6 +306,13 @@ pub fn run(args: &SuperresArgs) -> CliResult<()> {
                 Some(from_ycbcr(&luma.image, &cb, &cr))
             }
             Channels::All => {
+                // every channel with the PSF found on the luma
+                let mut fixed = cfg.clone();
+                if let Some(e) = &luma.psf_estimate {
+                    fixed.blind_psf = None;
+                    fixed.reconstruction.operator.psf = e.psf();
+                }
+                let pipeline = Pipeline::new(fixed);
                 let (h, w) = luma.image.dim();
                 let mut out = Array3::zeros((h, w, 3));
                 for c in 0..3 {
@@ -343,6 +371,17 @@ pub fn run(args: &SuperresArgs) -> CliResult<()> {
                 "edge_epsilon": m.edge_epsilon,
             })
         });
+        let psf = match (&luma.psf_estimate, args.psf) {
+            (Some(e), _) => serde_json::json!({
+                "sigma": e.psf_sigma,
+                "source": "estimated",
+                "estimated_total_sigma": e.total_sigma,
+                "spectral_exponent": e.spectral_exponent,
+                "fit_rms": e.fit_rms,
+            }),
+            (None, PsfChoice::Sigma(s)) => serde_json::json!({"sigma": s, "source": "given"}),
+            (None, PsfChoice::Auto) => serde_json::Value::Null,
+        };
         let v = serde_json::json!({
             "output": args.out.display().to_string(),
             "width": w,
@@ -353,6 +392,7 @@ pub fn run(args: &SuperresArgs) -> CliResult<()> {
                 SolverChoice::Map => "map",
                 SolverChoice::L1 => "l1",
             },
+            "psf": psf,
             "regularization": map,
             "iterations": luma.reconstruction.solve.iterations,
             "frames": frames,

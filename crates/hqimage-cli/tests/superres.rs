@@ -25,18 +25,32 @@ fn burst(dir: &std::path::Path) -> (Vec<PathBuf>, PathBuf, imaging::Image) {
 fn lit_burst(dir: &std::path::Path, gains: &[f32; 4]) -> (Vec<PathBuf>, PathBuf, imaging::Image) {
     let hr = imaging::scenes::render(imaging::scenes::Scene::Text, (80, 96), 3).unwrap();
     let shifts = [(0.0, 0.0), (0.5, 0.0), (0.0, 0.5), (0.5, 0.5)];
+    let psf = imaging::resample::Psf::Box { width: 2.0 };
+    let (paths, t) = write_burst(dir, &hr, &shifts, &psf, gains);
+    (paths, t, hr)
+}
+
+/// Images `hr` at x2 through `psf` with frame `k` shifted by `shifts[k]` LR px and its
+/// brightness scaled by `gains[k]`; writes the frames and their `T.json`.
+fn write_burst(
+    dir: &std::path::Path,
+    hr: &imaging::Image,
+    shifts: &[(f64, f64)],
+    psf: &imaging::resample::Psf,
+    gains: &[f32],
+) -> (Vec<PathBuf>, PathBuf) {
     let mut paths = Vec::new();
     let mut mats = Vec::new();
-    for (k, &(dx, dy)) in shifts.iter().enumerate() {
+    for (k, (&(dx, dy), &gain)) in shifts.iter().zip(gains).enumerate() {
         // frame k LR(x) = scene seen through H_k: x_k = H_k x_ref with H_k a shift (dx, dy)
         let h = Transform::translation(dx, dy);
         let hr_h = h.rescaled(2.0).unwrap();
         let warped = imaging::warp::warp(hr.view(), &hr_h.inverse().unwrap(), hr.dim(), &Default::default())
             .unwrap()
             .image;
-        let lr = imaging::resample::decimate(warped.view(), 2.0, &imaging::resample::Psf::Box { width: 2.0 })
+        let lr = imaging::resample::decimate(warped.view(), 2.0, psf)
             .unwrap()
-            .mapv(|v| (v * gains[k]).clamp(0.0, 255.0));
+            .mapv(|v| (v * gain).clamp(0.0, 255.0));
         let p = dir.join(format!("f{k}.png"));
         imaging::io::save_grey(&p, lr.view(), imaging::io::BitDepth::Eight).unwrap();
         paths.push(p);
@@ -44,7 +58,7 @@ fn lit_burst(dir: &std::path::Path, gains: &[f32; 4]) -> (Vec<PathBuf>, PathBuf,
     }
     let t = dir.join("t.json");
     std::fs::write(&t, serde_json::json!({ "matrices": mats }).to_string()).unwrap();
-    (paths, t, hr)
+    (paths, t)
 }
 
 /// Runs `hqimage superres FRAMES --scale 2 --json --force --out OUT --transforms T
@@ -67,6 +81,27 @@ fn superres_json(
         .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     serde_json::from_slice(&o.stdout).expect("one JSON object")
+}
+
+/// [`superres_json`] into `dir/hr.png`, and the output's RMSE against `hr` without a
+/// `margin`-pixel border.
+fn superres_rmse(
+    frames: &[PathBuf],
+    t: &std::path::Path,
+    dir: &std::path::Path,
+    extra: &[&str],
+    hr: &imaging::Image,
+    margin: usize,
+) -> (serde_json::Value, f64) {
+    let out = dir.join("hr.png");
+    let v = superres_json(frames, t, &out, extra);
+    let sr = imaging::io::load_grey(&out).unwrap();
+    let (h, w) = hr.dim();
+    let inner = ndarray::s![margin..h - margin, margin..w - margin];
+    (
+        v,
+        imaging::metrics::rmse(sr.slice(inner), hr.slice(inner)).unwrap(),
+    )
 }
 
 #[test]
@@ -112,11 +147,13 @@ fn superres_thesis_l1_and_known_noise() {
     let d = scratch("solvers");
     let (frames, t, hr) = burst(&d);
     let inner = ndarray::s![6..74, 6..90];
+    // the PSF given, so that each run tests its solver option alone (the estimated
+    // PSF has its own test)
     for extra in [
-        &["--solver", "l1"][..],
-        &["--noise", "2"][..],
+        &["--solver", "l1", "--psf", "1"][..],
+        &["--noise", "2", "--psf", "1"][..],
         &["--psf", "0.8", "--blur-field"][..],
-        &["--cross-validate"][..],
+        &["--cross-validate", "--psf", "1"][..],
     ] {
         let out = d.join("hr.png");
         let v = superres_json(&frames, &t, &out, extra);
@@ -147,21 +184,45 @@ fn superres_thesis_l1_and_known_noise() {
 }
 
 #[test]
+fn superres_estimates_the_psf_by_default() {
+    // a point-sampled burst (no blur at all, as naive simulators make them) of the
+    // foliage scene: the former fixed default PSF (sigma 1 HR px) over-sharpens it
+    let d = scratch("blind-psf");
+    let hr = imaging::scenes::render(imaging::scenes::Scene::Foliage, (128, 160), 5).unwrap();
+    let shifts = [
+        (0.0, 0.0),
+        (0.5, 0.0),
+        (0.0, 0.5),
+        (0.5, 0.5),
+        (0.25, 0.75),
+        (0.75, 0.25),
+    ];
+    let (frames, t) = write_burst(&d, &hr, &shifts, &imaging::resample::Psf::None, &[1.0; 6]);
+    let inner = ndarray::s![8..120, 8..152];
+    let run = |extra: &[&str]| superres_rmse(&frames, &t, &d, extra, &hr, 8);
+    let (v, e_auto) = run(&[]);
+    let psf = &v["psf"];
+    assert_eq!(psf["source"], "estimated", "{psf}");
+    let used = psf["sigma"].as_f64().unwrap();
+    let total = psf["estimated_total_sigma"].as_f64().unwrap();
+    assert!((used - 0.5 * total).abs() < 1e-9 && used <= 0.4, "{psf}");
+    let (v1, e_fixed) = run(&["--psf", "1"]);
+    assert_eq!(v1["psf"], serde_json::json!({"sigma": 1.0, "source": "given"}));
+    let lr0 = imaging::io::load_grey(&frames[0]).unwrap();
+    let bic = imaging::resample::resize(lr0.view(), 2.0, imaging::warp::Interpolation::Bicubic).unwrap();
+    let e_bic = imaging::metrics::rmse(bic.slice(inner), hr.slice(inner)).unwrap();
+    println!("estimated PSF {psf}: {e_auto:.2}, sigma 1: {e_fixed:.2}, bicubic {e_bic:.2}");
+    assert!(e_auto < 0.7 * e_bic, "estimated {e_auto} vs bicubic {e_bic}");
+    assert!(e_auto < 0.8 * e_fixed, "estimated {e_auto} vs sigma 1 {e_fixed}");
+}
+
+#[test]
 fn superres_compensates_exposure_flicker_by_default() {
     let d = scratch("flicker");
     // below 1, so that no pixel clips (a clipped frame is no longer a gain times the scene)
     let gains = [1.0, 0.85, 0.93, 0.8];
     let (frames, t, hr) = lit_burst(&d, &gains);
-    let inner = ndarray::s![6..74, 6..90];
-    let run = |extra: &[&str]| {
-        let out = d.join("hr.png");
-        let v = superres_json(&frames, &t, &out, extra);
-        let sr = imaging::io::load_grey(&out).unwrap();
-        (
-            v,
-            imaging::metrics::rmse(sr.slice(inner), hr.slice(inner)).unwrap(),
-        )
-    };
+    let run = |extra: &[&str]| superres_rmse(&frames, &t, &d, extra, &hr, 6);
     let (v, e_default) = run(&[]);
     let (v_off, e_off) = run(&["--no-illumination"]);
     for (k, f) in v["frames"].as_array().unwrap().iter().enumerate() {
@@ -210,6 +271,7 @@ fn superres_bad_usage_exits_2() {
     assert_eq!(run(&["--scale", "2", "--solver", "magic"]), Some(2));
     assert_eq!(run(&["--scale", "2", "--psf", "0"]), Some(2));
     assert_eq!(run(&["--scale", "2", "--psf", "nan"]), Some(2));
+    assert_eq!(run(&["--scale", "2", "--psf", "wide"]), Some(2));
     let bad = d.join("bad.json");
     std::fs::write(&bad, r#"{"matrices": [[[1,0,0],[0,1,0],[0,0,1]]]}"#).unwrap();
     assert_eq!(

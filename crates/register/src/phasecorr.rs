@@ -85,8 +85,9 @@ pub struct PeakEstimate {
     pub peak: f64,
 }
 
-/// The separable Hann window of `n` samples.
-fn hann(n: usize) -> Vec<f64> {
+/// The Hann window of `n` samples, `0.5 - 0.5 cos(2π i / (n - 1))` (zero at both
+/// ends; all ones for `n < 2`): the taper of every windowed spectrum in the workspace.
+pub fn hann(n: usize) -> Vec<f64> {
     if n < 2 {
         return vec![1.0; n];
     }

@@ -4,12 +4,14 @@
 //! (`ReconstructionConfig::recommended()`, the CLI's default: regularised MAP with
 //! per-frame illumination compensation), and the recommended reconstruction with blind per-frame blur fields (`ReconstructionConfig::blur_field`)
 //! or with its BTV constant cross-validated over the frames
-//! (`MapConfig::cross_validation`).
+//! (`MapConfig::cross_validation`); the blind PSF estimate (`srrecon::blind_psf`)
+//! alone and the CLI's default path, the recommended pipeline with it.
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use imaging::forward::ForwardModel;
 use imaging::resample::Psf;
 use imaging::scenes::{Scene, render};
+use srrecon::blind_psf::{BlindPsfConfig, estimate_blur};
 use srrecon::blur_field::BlurFieldConfig;
 use srrecon::map::{CrossValidation, MapConfig};
 use srrecon::operator::OperatorConfig;
@@ -120,6 +122,32 @@ fn bench(c: &mut Criterion) {
         g.bench_function(name, |b| {
             b.iter(|| reconstruct(&frames, &transforms, 0, &cfg).unwrap())
         });
+    }
+    g.finish();
+
+    // the blind PSF estimate alone, and the CLI's default path (recommended pipeline
+    // with phase registration and the PSF estimated from the frames)
+    let mut g = c.benchmark_group("blind_psf_estimate");
+    g.sample_size(10);
+    for (name, lr, scale) in CASES {
+        let (frames, _) = burst(lr, scale);
+        let refs: Vec<_> = frames.iter().collect();
+        let cfg = BlindPsfConfig::default();
+        g.bench_function(name, |b| {
+            b.iter(|| estimate_blur(&refs, scale, None, &cfg).unwrap())
+        });
+    }
+    g.finish();
+    let mut g = c.benchmark_group("pipeline_phase_registration_recommended_blind_psf");
+    g.sample_size(10);
+    for (name, lr, scale) in CASES {
+        let (frames, _) = burst(lr, scale);
+        let p = Pipeline::new(PipelineConfig {
+            reconstruction: recommended(scale),
+            blind_psf: Some(BlindPsfConfig::default()),
+            ..Default::default()
+        });
+        g.bench_function(name, |b| b.iter(|| p.run(&frames).unwrap()));
     }
     g.finish();
 }

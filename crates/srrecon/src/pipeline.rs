@@ -13,9 +13,11 @@ use imaging::geometry::Transform;
 use ndarray::ArrayView2;
 use rayon::prelude::*;
 
+use crate::blind_psf::{BlindPsfConfig, BlurEstimate, estimate_blur};
 use crate::error::{Error, Result};
 use crate::frames::validate_frames;
-use crate::reconstruct::{FrameReport, Reconstruction, ReconstructionConfig, reconstruct_weighted};
+use crate::map::NoiseLevel;
+use crate::reconstruct::{FrameReport, Reconstruction, ReconstructionConfig, Solver, reconstruct_weighted};
 
 /// Anything that registers a moving frame to the reference: returns `H` with
 /// `x_mov = H x_ref` and its quality. Implemented for [`register::Config`]; implement it
@@ -118,6 +120,10 @@ pub struct PipelineConfig {
     /// Drop frames whose registration residual exceeds this multiple of the median
     /// residual of the burst (needs >= 3 registered frames). Default 4.
     pub registration_residual_drop: f64,
+    /// Estimate the PSF from the frames ([`crate::blind_psf`]) and use it instead of
+    /// `reconstruction.operator.psf`, for bursts whose blur is not known (the CLI's
+    /// default). Default `None`: the configured PSF.
+    pub blind_psf: Option<BlindPsfConfig>,
 }
 
 impl Default for PipelineConfig {
@@ -128,6 +134,7 @@ impl Default for PipelineConfig {
             reconstruction: ReconstructionConfig::default(),
             drop_unconverged: true,
             registration_residual_drop: 4.0,
+            blind_psf: None,
         }
     }
 }
@@ -157,6 +164,8 @@ pub struct PipelineOutput {
     pub frames: Vec<FrameDiagnostics>,
     /// The full reconstruction result (solver report, passes).
     pub reconstruction: Reconstruction,
+    /// The blind PSF estimate, when [`PipelineConfig::blind_psf`] is set.
+    pub psf_estimate: Option<BlurEstimate>,
 }
 
 /// Multi-frame super-resolution from a burst.
@@ -199,16 +208,35 @@ impl Pipeline {
         self.run_with_registrar(frames, &self.config.registration)
     }
 
+    /// The reconstruction parameters for `frames`: the configured ones, with the PSF
+    /// estimated from the frames when [`PipelineConfig::blind_psf`] is set (with the
+    /// map solver's known noise level, if given).
+    fn reconstruction_config(
+        &self,
+        frames: &[Image],
+    ) -> Result<(ReconstructionConfig, Option<BlurEstimate>)> {
+        let mut rc = self.config.reconstruction;
+        let Some(blind) = &self.config.blind_psf else {
+            return Ok((rc, None));
+        };
+        let known_noise = match rc.solver {
+            Solver::Map(m) => match m.noise {
+                NoiseLevel::Known(s) => Some(s),
+                NoiseLevel::Estimate(_) => None,
+            },
+            _ => None,
+        };
+        let refs: Vec<&Image> = frames.iter().collect();
+        let estimate = estimate_blur(&refs, rc.operator.scale, known_noise, blind)?;
+        rc.operator.psf = estimate.psf();
+        Ok((rc, Some(estimate)))
+    }
+
     /// Reconstructs with supplied transforms (reference LR -> frame LR), no registration.
     pub fn run_with_transforms(&self, frames: &[Image], transforms: &[Transform]) -> Result<PipelineOutput> {
         validate_frames(frames, self.config.reference)?;
-        let rec = reconstruct_weighted(
-            frames,
-            transforms,
-            self.config.reference,
-            None,
-            &self.config.reconstruction,
-        )?;
+        let (rc, psf_estimate) = self.reconstruction_config(frames)?;
+        let rec = reconstruct_weighted(frames, transforms, self.config.reference, None, &rc)?;
         let diag = transforms
             .iter()
             .zip(&rec.frames)
@@ -224,6 +252,7 @@ impl Pipeline {
             image: rec.image.clone(),
             frames: diag,
             reconstruction: rec,
+            psf_estimate,
         })
     }
 
@@ -296,13 +325,8 @@ impl Pipeline {
                 }
             }
         }
-        let rec = reconstruct_weighted(
-            frames,
-            &transforms,
-            cfg.reference,
-            Some(&prior),
-            &cfg.reconstruction,
-        )?;
+        let (rc, psf_estimate) = self.reconstruction_config(frames)?;
+        let rec = reconstruct_weighted(frames, &transforms, cfg.reference, Some(&prior), &rc)?;
         let diag = results
             .into_iter()
             .zip(notes)
@@ -327,6 +351,7 @@ impl Pipeline {
             image: rec.image.clone(),
             frames: diag,
             reconstruction: rec,
+            psf_estimate,
         })
     }
 }

@@ -1,0 +1,724 @@
+//! Blind estimate of the PSF width from the frames' power spectrum, for bursts whose
+//! blur is not known.
+//!
+//! The imaging model needs the PSF, and the frames alone cannot pin it down: a burst
+//! of a scene `x` blurred by `B` is explained equally well by a sharper `B` and a
+//! softer scene (blur and motion commute), so cross-validation over the frames cannot
+//! see a PSF that is too wide — the over-sharpened estimate it implies lives where
+//! every frame's blur is nearly zero. What separates blur from scene is the scene's
+//! statistics: natural images have power spectra close to a power law `A |f|^-β`
+//! (β ≈ 2), while a Gaussian PSF multiplies the spectrum by `exp(-4π² σ² |f|²)`. The
+//! estimator fits the frames' mean periodogram with
+//!
+//! ```text
+//! P(ν) = Σ_{m,n ∈ {-1,0,1}} A |f_mn|^-β exp(-4π² σ² |f_mn|²) + σ_n²,
+//!     f_mn = |ν + (m, n)| / S                      (cycles per HR pixel)
+//! ```
+//!
+//! over LR frequencies `ν` (cycles per LR pixel) in a radial band, where the sum folds
+//! in the aliases of decimation by `S` and `σ_n` is the frames' noise level
+//! ([`crate::noise`]). The fit minimises the squared log-ratio of the radially binned
+//! periodogram (Hann-windowed, averaged over frames) and the model, on a grid of `σ`
+//! (HR pixels) and `β`, with `A` fitted per grid point.
+//!
+//! The fitted `σ` is the *total* blur between an ideally sharp scene and the frames:
+//! the lens and sensor, but also any softness of the scene itself, which the data
+//! cannot tell from the lens. Assuming too wide a PSF is far costlier than too narrow
+//! a one — the reconstruction then sharpens the scene beyond what was imaged and
+//! rings (on photographs blurred by σ = 0–0.5 HR px at ×2, a reconstruction with
+//! σ = 1 came out 1.0–3.2x the error of bicubic interpolation, while one with σ = 0.2
+//! on bursts blurred by σ = 2 stayed within 0.99–1.06x of it) — so the PSF used is a
+//! fraction ([`BlindPsfConfig::deblur_fraction`], default one half) of the fitted
+//! width: it removes the aliasing and part of the blur. Measured on 120 bursts of five
+//! photographs made by an independent (OpenCV) simulator at ×2 and ×3, blur from none
+//! to σ 2 HR px or area averaging, noise σ 1 and 4 (`xtask/studies/psf_photos.py`):
+//! geometric-mean `eps_re` 0.70x bicubic with the estimate against 0.88x for a fixed
+//! σ 1 and 0.72x for a fixed σ 0.2, worse than bicubic on 3 bursts against 26 and 19;
+//! on 48 bursts of the procedural scenes at ×2 (`examples/blind_psf.rs`) 0.83x
+//! against 1.00x for a fixed σ 1 (0.66x with the true PSF).
+
+use imaging::Image;
+use ndarray::ArrayView2;
+use rayon::prelude::*;
+use register::phasecorr::hann;
+use rustfft::FftPlanner;
+use rustfft::num_complex::Complex64;
+
+use crate::error::{Error, Result};
+use crate::noise::{NoiseConfig, estimate_noise};
+use crate::psf::Psf;
+
+/// Variance of 8-bit quantisation, grey levels²: the periodogram cannot fall below it.
+const QUANTISATION_VARIANCE: f64 = 1.0 / 12.0;
+/// Noise floors tried when the noise level is estimated: fractions of the way from
+/// the quantisation floor to the single-frame estimate's variance.
+const FLOOR_FRACTIONS: [f64; 7] = [0.0, 1.0 / 32.0, 1.0 / 16.0, 1.0 / 8.0, 0.25, 0.5, 1.0];
+/// Smallest frame side the periodogram is taken of, LR pixels.
+const MIN_SIDE: usize = 16;
+/// Trial amplitudes of the coarse search per grid point, either side of the start.
+const AMPLITUDE_STEPS: usize = 16;
+/// Spacing of the coarse amplitude search, natural-log units.
+const AMPLITUDE_SPACING: f64 = 0.25;
+/// Ratio of the coarse grid's steps to the fine grid's in [`fit_spectrum`].
+const COARSE_FACTOR: usize = 4;
+/// Golden-section refinements of the amplitude.
+const AMPLITUDE_REFINEMENTS: usize = 30;
+
+/// Parameters of [`estimate_blur`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct BlindPsfConfig {
+    /// Radial band of LR frequencies fitted, cycles per LR pixel (`0 < lo < hi <= 0.5`):
+    /// below it the scene's large-scale layout, not its statistics, shapes the
+    /// spectrum. Default (0.06, 0.5).
+    pub band: (f64, f64),
+    /// Radial bins of the band (>= 4). Default 24.
+    pub bins: usize,
+    /// Frequencies per bin at which the model is evaluated (>= 1). Default 64.
+    pub samples_per_bin: usize,
+    /// Each frame's periodogram is taken of a centred crop of at most this side, LR
+    /// pixels (>= 16), so that the cost stays bounded on large frames. Default 512.
+    pub max_side: usize,
+    /// Largest PSF standard deviation tried, HR pixels (> 0). Default 3.
+    pub sigma_max: f64,
+    /// Grid step of the PSF standard deviation, HR pixels (> 0). Default 0.05.
+    pub sigma_step: f64,
+    /// Range of the spectral exponent `β` tried (0 <= lo < hi). Default (0.5, 4).
+    pub exponent_range: (f64, f64),
+    /// Grid step of `β` (> 0). Default 0.1.
+    pub exponent_step: f64,
+    /// Fraction of the fitted width the reconstruction's PSF gets, in [0, 1] (module
+    /// docs). Default 0.5.
+    pub deblur_fraction: f64,
+}
+
+impl Default for BlindPsfConfig {
+    fn default() -> Self {
+        Self {
+            band: (0.06, 0.5),
+            bins: 24,
+            samples_per_bin: 64,
+            max_side: 512,
+            sigma_max: 3.0,
+            sigma_step: 0.05,
+            exponent_range: (0.5, 4.0),
+            exponent_step: 0.1,
+            deblur_fraction: 0.5,
+        }
+    }
+}
+
+impl BlindPsfConfig {
+    /// Checks every parameter.
+    pub fn validate(&self) -> Result<()> {
+        let bad = |name, value, reason| Err(Error::InvalidParameter { name, value, reason });
+        let (lo, hi) = self.band;
+        if !(lo.is_finite() && lo > 0.0) {
+            return bad("band.0", lo, "must be finite and > 0");
+        }
+        if !(hi.is_finite() && hi > lo && hi <= 0.5) {
+            return bad("band.1", hi, "must be above band.0 and <= 0.5");
+        }
+        if self.bins < 4 {
+            return bad("bins", self.bins as f64, "must be >= 4");
+        }
+        if self.samples_per_bin == 0 {
+            return bad("samples_per_bin", 0.0, "must be >= 1");
+        }
+        if self.max_side < MIN_SIDE {
+            return bad("max_side", self.max_side as f64, "must be >= 16");
+        }
+        if !(self.sigma_max.is_finite() && self.sigma_max > 0.0) {
+            return bad("sigma_max", self.sigma_max, "must be finite and > 0");
+        }
+        if !(self.sigma_step.is_finite() && self.sigma_step > 0.0 && self.sigma_step <= self.sigma_max) {
+            return bad(
+                "sigma_step",
+                self.sigma_step,
+                "must be finite, > 0 and <= sigma_max",
+            );
+        }
+        let (b0, b1) = self.exponent_range;
+        if !(b0.is_finite() && b0 >= 0.0) {
+            return bad("exponent_range.0", b0, "must be finite and >= 0");
+        }
+        if !(b1.is_finite() && b1 > b0) {
+            return bad(
+                "exponent_range.1",
+                b1,
+                "must be finite and above exponent_range.0",
+            );
+        }
+        if !(self.exponent_step.is_finite() && self.exponent_step > 0.0) {
+            return bad("exponent_step", self.exponent_step, "must be finite and > 0");
+        }
+        if !(0.0..=1.0).contains(&self.deblur_fraction) {
+            return bad("deblur_fraction", self.deblur_fraction, "must be in [0, 1]");
+        }
+        Ok(())
+    }
+}
+
+/// What [`estimate_blur`] found.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct BlurEstimate {
+    /// Fitted total blur: standard deviation of the Gaussian PSF, HR pixels.
+    pub total_sigma: f64,
+    /// Fitted spectral exponent `β` of the scene.
+    pub spectral_exponent: f64,
+    /// Noise level of the spectrum's floor, grey levels: the given one, or the fitted
+    /// floor (at most the single-frame estimate of [`crate::noise`]).
+    pub noise_sigma: f64,
+    /// RMS log-ratio of the binned periodogram and the fitted model (0: perfect fit;
+    /// above about 0.5 the spectrum is far from the model and the width less certain).
+    pub fit_rms: f64,
+    /// Standard deviation of the PSF for the reconstruction: `deblur_fraction` of
+    /// `total_sigma`, HR pixels.
+    pub psf_sigma: f64,
+}
+
+impl BlurEstimate {
+    /// The PSF for the reconstruction, a Gaussian of [`BlurEstimate::psf_sigma`].
+    pub fn psf(&self) -> Psf {
+        Psf::Gaussian {
+            sigma: self.psf_sigma,
+        }
+    }
+}
+
+/// Estimates the blur of a burst decimated by `scale` from the frames' power spectrum
+/// (module docs). `noise_sigma` is the frames' noise level in grey levels, estimated
+/// from them when `None`. Frames smaller than 16 x 16 pixels are left out; errors on no
+/// frames, non-finite pixels, `scale <= 1`, no frame large enough, or a bad config.
+pub fn estimate_blur(
+    frames: &[&Image],
+    scale: f64,
+    noise_sigma: Option<f64>,
+    config: &BlindPsfConfig,
+) -> Result<BlurEstimate> {
+    config.validate()?;
+    if frames.is_empty() {
+        return Err(Error::NoFrames);
+    }
+    if !(scale.is_finite() && scale > 1.0) {
+        return Err(Error::InvalidScale(scale));
+    }
+    for (index, f) in frames.iter().enumerate() {
+        if let Some(((y, x), _)) = f.indexed_iter().find(|(_, v)| !v.is_finite()) {
+            return Err(Error::NonFinite {
+                what: "frame",
+                index,
+                x,
+                y,
+            });
+        }
+    }
+    let usable: Vec<&Image> = frames
+        .iter()
+        .copied()
+        .filter(|f| f.nrows() >= MIN_SIDE && f.ncols() >= MIN_SIDE)
+        .collect();
+    let Some(first) = usable.first() else {
+        let side = frames.iter().map(|f| f.nrows().min(f.ncols())).max().unwrap_or(0);
+        return Err(Error::InvalidParameter {
+            name: "frame side",
+            value: side as f64,
+            reason: "blind PSF estimation needs frames of at least 16 x 16 pixels",
+        });
+    };
+    let given = noise_sigma.is_some();
+    let (noise_sigma, floors) = match noise_sigma {
+        Some(s) if s.is_finite() && s >= 0.0 => (s, vec![noise_floor(s)]),
+        Some(s) => {
+            return Err(Error::InvalidParameter {
+                name: "noise_sigma",
+                value: s,
+                reason: "must be finite and >= 0",
+            });
+        }
+        None => {
+            // the single-frame estimate reads fine aliased texture as noise, so it is
+            // an upper bound: the floor is fitted below it
+            let s = estimate_noise(&usable, &NoiseConfig::default())?.sigma;
+            let (q, top) = (noise_floor(0.0), noise_floor(s));
+            let floors = FLOOR_FRACTIONS.iter().map(|t| q + (top - q) * t).collect();
+            (s, floors)
+        }
+    };
+
+    let spectra: Vec<(Vec<f64>, Vec<usize>)> = usable
+        .par_iter()
+        .map(|f| binned_periodogram(crop(f.view(), config.max_side), config))
+        .collect();
+    let mut power = vec![0.0; config.bins];
+    let mut counts = vec![0usize; config.bins];
+    for (sums, n) in &spectra {
+        for b in 0..config.bins {
+            power[b] += sums[b];
+            counts[b] += n[b];
+        }
+    }
+    let mut observed = Vec::with_capacity(config.bins);
+    let model = AliasModel::new(crop(first.view(), config.max_side).dim(), scale, config);
+    let mut samples = Vec::with_capacity(config.bins);
+    for (b, s) in model.bins.into_iter().enumerate() {
+        if counts[b] > 0 && !s.is_empty() {
+            let p = power[b] / counts[b] as f64;
+            if p > 0.0 {
+                observed.push(p.ln());
+                samples.push(s);
+            }
+        }
+    }
+    if observed.len() < 4 {
+        return Err(Error::InvalidParameter {
+            name: "frame side",
+            value: first.nrows().min(first.ncols()) as f64,
+            reason: "too few frequencies in the band for a blind PSF estimate",
+        });
+    }
+    let fit = fit_spectrum(&observed, &samples, &floors, config);
+    Ok(BlurEstimate {
+        total_sigma: fit.sigma,
+        spectral_exponent: fit.exponent,
+        noise_sigma: if given { noise_sigma } else { fit.floor.sqrt() },
+        fit_rms: (fit.error / observed.len() as f64).sqrt(),
+        psf_sigma: config.deblur_fraction * fit.sigma,
+    })
+}
+
+/// A centred crop of at most `side` x `side`.
+fn crop(f: ArrayView2<'_, f32>, side: usize) -> ArrayView2<'_, f32> {
+    let (h, w) = f.dim();
+    let (ch, cw) = (h.min(side), w.min(side));
+    let (y0, x0) = ((h - ch) / 2, (w - cw) / 2);
+    f.slice_move(ndarray::s![y0..y0 + ch, x0..x0 + cw])
+}
+
+/// Spectral floor of noise of standard deviation `sigma` in 8-bit frames.
+fn noise_floor(sigma: f64) -> f64 {
+    (sigma * sigma).max(QUANTISATION_VARIANCE)
+}
+
+/// Signed frequency of DFT index `k` of `n`, cycles per sample (numpy's `fftfreq`).
+fn frequency(k: usize, n: usize) -> f64 {
+    if k <= (n - 1) / 2 {
+        k as f64 / n as f64
+    } else {
+        k as f64 / n as f64 - 1.0
+    }
+}
+
+/// Radial bin of frequency `(fy, fx)`, if inside the band.
+fn bin_of(fy: f64, fx: f64, config: &BlindPsfConfig) -> Option<usize> {
+    let (lo, hi) = config.band;
+    let r = fy.hypot(fx);
+    (r >= lo && r < hi).then(|| (((r - lo) / (hi - lo) * config.bins as f64) as usize).min(config.bins - 1))
+}
+
+/// Sums of the Hann-windowed periodogram (normalised so that white noise of variance
+/// `v` has expectation `v`) over each radial bin, and the bins' counts.
+fn binned_periodogram(f: ArrayView2<'_, f32>, config: &BlindPsfConfig) -> (Vec<f64>, Vec<usize>) {
+    let (h, w) = f.dim();
+    let (wy, wx) = (hann(h), hann(w));
+    let mean = f.iter().map(|&v| v as f64).sum::<f64>() / (h * w) as f64;
+    let energy: f64 = wy.iter().map(|a| a * a).sum::<f64>() * wx.iter().map(|a| a * a).sum::<f64>();
+    let mut buf: Vec<Complex64> = f
+        .indexed_iter()
+        .map(|((y, x), &v)| Complex64::new((v as f64 - mean) * wy[y] * wx[x], 0.0))
+        .collect();
+    let mut planner = FftPlanner::<f64>::new();
+    let row_fft = planner.plan_fft_forward(w);
+    for row in buf.chunks_exact_mut(w) {
+        row_fft.process(row);
+    }
+    let col_fft = planner.plan_fft_forward(h);
+    let mut col = vec![Complex64::new(0.0, 0.0); h];
+    let mut sums = vec![0.0; config.bins];
+    let mut counts = vec![0usize; config.bins];
+    for x in 0..w {
+        for (y, c) in col.iter_mut().enumerate() {
+            *c = buf[y * w + x];
+        }
+        col_fft.process(&mut col);
+        let fx = frequency(x, w);
+        for (y, c) in col.iter().enumerate() {
+            if let Some(b) = bin_of(frequency(y, h), fx, config) {
+                sums[b] += c.norm_sqr() / energy;
+                counts[b] += 1;
+            }
+        }
+    }
+    (sums, counts)
+}
+
+/// One alias of a model frequency: `ln f` and `4π² f²`, `f` in cycles per HR pixel.
+#[derive(Debug, Clone, Copy)]
+struct Alias {
+    ln_f: f64,
+    blur_rate: f64,
+}
+
+/// The frequencies at which the model spectrum is evaluated, per radial bin, each
+/// with its nine aliases (`9 * samples` entries per bin).
+struct AliasModel {
+    bins: Vec<Vec<Alias>>,
+}
+
+impl AliasModel {
+    fn new((h, w): (usize, usize), scale: f64, config: &BlindPsfConfig) -> Self {
+        let mut members: Vec<Vec<(f64, f64)>> = vec![Vec::new(); config.bins];
+        for y in 0..h {
+            let fy = frequency(y, h);
+            for x in 0..w {
+                let fx = frequency(x, w);
+                if let Some(b) = bin_of(fy, fx, config) {
+                    members[b].push((fy, fx));
+                }
+            }
+        }
+        let four_pi2 = 4.0 * std::f64::consts::PI * std::f64::consts::PI;
+        let bins = members
+            .into_iter()
+            .map(|m| {
+                let stride = m.len().div_ceil(config.samples_per_bin).max(1);
+                m.iter()
+                    .step_by(stride)
+                    .flat_map(|&(fy, fx)| {
+                        (-1i32..=1).flat_map(move |dy| {
+                            (-1i32..=1).map(move |dx| {
+                                let f = (fy + dy as f64).hypot(fx + dx as f64) / scale;
+                                Alias {
+                                    ln_f: f.ln(),
+                                    blur_rate: four_pi2 * f * f,
+                                }
+                            })
+                        })
+                    })
+                    .collect()
+            })
+            .collect();
+        Self { bins }
+    }
+}
+
+/// The best grid point of the spectrum fit.
+#[derive(Debug, Clone, Copy)]
+struct Fit {
+    sigma: f64,
+    exponent: f64,
+    floor: f64,
+    error: f64,
+}
+
+/// Grid search over `(σ, β, floor)`, the amplitude fitted per point: first on a grid
+/// [`COARSE_FACTOR`] times coarser, then on the full grid within one coarse step of
+/// the coarse optimum (the error surface is smooth at the coarse scale, and the two
+/// stages cost a twentieth of the full grid).
+fn fit_spectrum(observed: &[f64], samples: &[Vec<Alias>], floors: &[f64], config: &BlindPsfConfig) -> Fit {
+    let (b0, b1) = config.exponent_range;
+    let sigmas = grid(0.0, config.sigma_max, config.sigma_step);
+    let exponents = grid(b0, b1, config.exponent_step);
+    let coarse = |v: &[f64]| -> Vec<f64> { v.iter().copied().step_by(COARSE_FACTOR).collect() };
+    let first = search(observed, samples, floors, &coarse(&sigmas), &coarse(&exponents));
+    let near = |v: &[f64], centre: f64, step: f64| -> Vec<f64> {
+        let reach = step * COARSE_FACTOR as f64 * (1.0 + 1e-9);
+        v.iter()
+            .copied()
+            .filter(|x| (x - centre).abs() <= reach)
+            .collect()
+    };
+    let second = search(
+        observed,
+        samples,
+        floors,
+        &near(&sigmas, first.sigma, config.sigma_step),
+        &near(&exponents, first.exponent, config.exponent_step),
+    );
+    if second.error <= first.error {
+        second
+    } else {
+        first
+    }
+}
+
+/// `lo, lo + step, ...` up to `hi`.
+fn grid(lo: f64, hi: f64, step: f64) -> Vec<f64> {
+    let n = ((hi - lo) / step + 1e-9).floor() as usize;
+    (0..=n).map(|i| lo + i as f64 * step).collect()
+}
+
+/// The best point of the grid `sigmas x exponents x floors` (in parallel over `σ`).
+fn search(
+    observed: &[f64],
+    samples: &[Vec<Alias>],
+    floors: &[f64],
+    sigmas: &[f64],
+    exponents: &[f64],
+) -> Fit {
+    let worst = Fit {
+        sigma: 0.0,
+        exponent: exponents.first().copied().unwrap_or(0.0),
+        floor: floors.first().copied().unwrap_or(QUANTISATION_VARIANCE),
+        error: f64::INFINITY,
+    };
+    sigmas
+        .par_iter()
+        .map(|&sigma| {
+            let s2 = sigma * sigma;
+            let mut base = vec![0.0; samples.len()];
+            let mut best = worst;
+            for &exponent in exponents {
+                for (b, s) in base.iter_mut().zip(samples) {
+                    let sum: f64 = s
+                        .iter()
+                        .map(|a| (-exponent * a.ln_f - s2 * a.blur_rate).exp())
+                        .sum();
+                    *b = sum * 9.0 / s.len() as f64;
+                }
+                for &floor in floors {
+                    let error = amplitude_fit_error(observed, &base, floor);
+                    if error < best.error {
+                        best = Fit {
+                            sigma,
+                            exponent,
+                            floor,
+                            error,
+                        };
+                    }
+                }
+            }
+            best
+        })
+        .reduce(|| worst, |a, b| if b.error < a.error { b } else { a })
+}
+
+/// Least squared log-ratio `Σ (ln P_i - ln(A b_i + floor))²` over the amplitude `A`:
+/// a coarse search in `ln A` around the median ratio, refined by golden section.
+fn amplitude_fit_error(observed: &[f64], base: &[f64], floor: f64) -> f64 {
+    let error = |ln_a: f64| -> f64 {
+        let a = ln_a.exp();
+        observed
+            .iter()
+            .zip(base)
+            .map(|(p, b)| {
+                let d = p - (a * b + floor).ln();
+                d * d
+            })
+            .sum()
+    };
+    let mut ratios: Vec<f64> = observed
+        .iter()
+        .zip(base)
+        .filter(|(_, b)| **b > 0.0)
+        .map(|(p, b)| ((p.exp() - floor).max(1e-12 * p.exp()) / b).ln())
+        .collect();
+    if ratios.is_empty() {
+        return error(0.0);
+    }
+    ratios.sort_by(f64::total_cmp);
+    let start = ratios[ratios.len() / 2];
+    let (mut best_t, mut best_e) = (start, error(start));
+    for k in 1..=AMPLITUDE_STEPS {
+        for t in [
+            start - k as f64 * AMPLITUDE_SPACING,
+            start + k as f64 * AMPLITUDE_SPACING,
+        ] {
+            let e = error(t);
+            if e < best_e {
+                (best_t, best_e) = (t, e);
+            }
+        }
+    }
+    let golden = 0.5 * (5f64.sqrt() - 1.0);
+    let (mut lo, mut hi) = (best_t - AMPLITUDE_SPACING, best_t + AMPLITUDE_SPACING);
+    for _ in 0..AMPLITUDE_REFINEMENTS {
+        let (m1, m2) = (hi - golden * (hi - lo), lo + golden * (hi - lo));
+        if error(m1) < error(m2) {
+            hi = m2;
+        } else {
+            lo = m1;
+        }
+    }
+    best_e.min(error(0.5 * (lo + hi)))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use imaging::forward::ForwardModel;
+    use ndarray::Array2;
+
+    /// A uniform number in [0, 1) from `state` (splitmix64; no dependency for tests).
+    fn uniform(state: &mut u64) -> f64 {
+        *state = state.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = *state;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        (z ^ (z >> 31)) as f64 / (u64::MAX as f64 + 1.0)
+    }
+
+    /// A random-phase image with power spectrum `|f|^-2` (natural-image statistics),
+    /// mean 128 and standard deviation 30 grey levels.
+    fn power_law_scene(n: usize, seed: u64) -> Image {
+        let mut state = seed;
+        let mut buf: Vec<Complex64> = (0..n * n)
+            .map(|i| {
+                let f = frequency(i / n, n).hypot(frequency(i % n, n));
+                let amp = if f > 0.0 { 1.0 / f } else { 0.0 };
+                let phase = uniform(&mut state) * std::f64::consts::TAU;
+                Complex64::from_polar(amp, phase)
+            })
+            .collect();
+        let mut planner = FftPlanner::<f64>::new();
+        let fft = planner.plan_fft_inverse(n);
+        for row in buf.chunks_exact_mut(n) {
+            fft.process(row);
+        }
+        let mut col = vec![Complex64::new(0.0, 0.0); n];
+        for x in 0..n {
+            for (y, c) in col.iter_mut().enumerate() {
+                *c = buf[y * n + x];
+            }
+            fft.process(&mut col);
+            for (y, c) in col.iter().enumerate() {
+                buf[y * n + x] = *c;
+            }
+        }
+        let re: Vec<f64> = buf.iter().map(|c| c.re).collect();
+        let mean = re.iter().sum::<f64>() / re.len() as f64;
+        let sd = (re.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / re.len() as f64).sqrt();
+        Array2::from_shape_fn((n, n), |(y, x)| {
+            (128.0 + 30.0 * (re[y * n + x] - mean) / sd) as f32
+        })
+    }
+
+    fn burst(sigma: f64, scale: f64, noise_sigma: f64) -> Vec<Image> {
+        let model = ForwardModel {
+            frames: 6,
+            scale,
+            psf: if sigma > 0.0 {
+                Psf::Gaussian { sigma }
+            } else {
+                Psf::None
+            },
+            noise_sigma,
+            seed: 3,
+            ..Default::default()
+        };
+        model.simulate(power_law_scene(384, 11).view()).unwrap().frames
+    }
+
+    #[test]
+    fn the_blur_of_a_power_law_scene_is_recovered() {
+        for (scale, noise) in [(2.0, 2.0), (1.8, 5.0)] {
+            for sigma in [0.5, 1.0, 1.5] {
+                let frames = burst(sigma, scale, noise);
+                let refs: Vec<&Image> = frames.iter().collect();
+                let est = estimate_blur(&refs, scale, None, &BlindPsfConfig::default()).unwrap();
+                println!(
+                    "x{scale} noise {noise} sigma {sigma}: fitted {:.2} (beta {:.1}, rms {:.3}, noise {:.2})",
+                    est.total_sigma, est.spectral_exponent, est.fit_rms, est.noise_sigma
+                );
+                assert!(
+                    (est.total_sigma - sigma).abs() <= 0.2,
+                    "x{scale} sigma {sigma}: {est:?}"
+                );
+                assert!((est.spectral_exponent - 2.0).abs() <= 0.5, "{est:?}");
+                assert!((est.psf_sigma - 0.5 * est.total_sigma).abs() < 1e-12);
+            }
+        }
+    }
+
+    #[test]
+    fn point_sampled_frames_get_a_narrow_psf() {
+        let frames = burst(0.0, 2.0, 1.0);
+        let refs: Vec<&Image> = frames.iter().collect();
+        let est = estimate_blur(&refs, 2.0, Some(1.0), &BlindPsfConfig::default()).unwrap();
+        println!("{est:?}");
+        // the simulator's resampling adds about 0.35 HR px of blur of its own
+        assert!(est.total_sigma <= 0.45, "{est:?}");
+        assert_eq!(est.noise_sigma, 1.0);
+    }
+
+    #[test]
+    fn bad_input_is_a_typed_error() {
+        let cfg = BlindPsfConfig::default();
+        let f = Image::from_elem((32, 32), 10.0);
+        assert!(matches!(
+            estimate_blur(&[], 2.0, None, &cfg),
+            Err(Error::NoFrames)
+        ));
+        assert!(matches!(
+            estimate_blur(&[&f], 1.0, None, &cfg),
+            Err(Error::InvalidScale(_))
+        ));
+        let mut nan = f.clone();
+        nan[[3, 5]] = f32::NAN;
+        assert!(matches!(
+            estimate_blur(&[&f, &nan], 2.0, None, &cfg),
+            Err(Error::NonFinite {
+                index: 1,
+                x: 5,
+                y: 3,
+                ..
+            })
+        ));
+        let tiny = Image::from_elem((8, 40), 10.0);
+        assert!(matches!(
+            estimate_blur(&[&tiny], 2.0, None, &cfg),
+            Err(Error::InvalidParameter {
+                name: "frame side",
+                ..
+            })
+        ));
+        assert!(matches!(
+            estimate_blur(&[&f], 2.0, Some(-1.0), &cfg),
+            Err(Error::InvalidParameter {
+                name: "noise_sigma",
+                ..
+            })
+        ));
+        for bad in [
+            BlindPsfConfig {
+                band: (0.0, 0.5),
+                ..cfg
+            },
+            BlindPsfConfig {
+                band: (0.2, 0.6),
+                ..cfg
+            },
+            BlindPsfConfig { bins: 3, ..cfg },
+            BlindPsfConfig {
+                samples_per_bin: 0,
+                ..cfg
+            },
+            BlindPsfConfig { max_side: 8, ..cfg },
+            BlindPsfConfig {
+                sigma_max: f64::NAN,
+                ..cfg
+            },
+            BlindPsfConfig {
+                sigma_step: 0.0,
+                ..cfg
+            },
+            BlindPsfConfig {
+                exponent_range: (2.0, 1.0),
+                ..cfg
+            },
+            BlindPsfConfig {
+                exponent_step: -0.1,
+                ..cfg
+            },
+            BlindPsfConfig {
+                deblur_fraction: 1.5,
+                ..cfg
+            },
+        ] {
+            assert!(
+                matches!(bad.validate(), Err(Error::InvalidParameter { .. })),
+                "{bad:?}"
+            );
+            assert!(estimate_blur(&[&f], 2.0, None, &bad).is_err());
+        }
+    }
+}

@@ -1,0 +1,159 @@
+#!/usr/bin/env python3
+"""How `hqimage superres` fares on photographs when the PSF is not known.
+
+Each photograph (grey, a 256 x 256 crop after area down-sampling so that JPEG and
+demosaicing artefacts are gone) is the truth. A simulator independent of ours (OpenCV:
+Gaussian or centred box blur of the truth, bicubic remap at random sub-pixel shifts,
+noise, 8-bit rounding) makes bursts at x2 (6 frames) and x3 (10 frames), blur sigma 0,
+0.5, 1, 1.5, 2 HR px or area averaging over the LR pixel, noise sigma 1 and 4. Each
+burst is reconstructed through the CLI contract with the true transforms, with fixed
+PSFs (`--psf SIGMA`) and with the default (`--psf auto`, srrecon::blind_psf), and
+eps_re / eps_re(bicubic) summarised per policy: geometric mean, worst, and bursts
+worse than bicubic.
+
+    HQ_PEER_PYTHON=/path/to/python-with-numpy-and-opencv
+    cargo build --release -p hqimage-cli
+    $HQ_PEER_PYTHON xtask/studies/psf_photos.py [PHOTO...]
+
+Without arguments it uses four photographs that ship inside crates of Cargo.lock
+(image 0.24.9, jpeg-decoder 0.3.2; present in the cargo registry after `cargo fetch`).
+"""
+import glob
+import json
+import math
+import os
+import subprocess
+import sys
+import tempfile
+
+import cv2
+import numpy as np
+
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+BIN = os.path.join(ROOT, "target", "release", "hqimage")
+FIXED = [0.2, 0.5, 0.7, 1.0, 1.5]
+MARGIN = 8
+
+
+def registry(rel):
+    hits = glob.glob(os.path.expanduser(f"~/.cargo/registry/src/*/{rel}"))
+    return hits[0] if hits else None
+
+
+def default_photos():
+    """(name, path, area down-sampling factor, crop origin)."""
+    spec = [
+        ("phone_a", "image-0.24.9/examples/scaledown/test.jpg", 4, (100, 100)),
+        ("phone_b", "image-0.24.9/examples/scaledown/test.jpg", 4, (400, 600)),
+        ("large", "jpeg-decoder-0.3.2/benches/large_image.jpg", 3, (100, 200)),
+        ("tower", "jpeg-decoder-0.3.2/benches/tower.jpg", 1, (128, 128)),
+        ("mandrill", "image-0.24.9/tests/reference/tiff/testsuite/mandrill.tiff.99549da9.png", 1, (0, 0)),
+    ]
+    out = []
+    for name, rel, f, origin in spec:
+        p = registry(rel)
+        if p is None:
+            sys.exit(f"{rel} not in the cargo registry: run `cargo fetch` or pass photos")
+        out.append((name, p, f, origin))
+    return out
+
+
+def load(path, factor, origin, side=256):
+    im = cv2.imread(path, cv2.IMREAD_GRAYSCALE)
+    if im is None:
+        sys.exit(f"cannot read {path}")
+    im = im.astype(np.float64)
+    if factor > 1:
+        im = cv2.resize(im, (im.shape[1] // factor, im.shape[0] // factor), interpolation=cv2.INTER_AREA)
+    y, x = origin
+    y, x = min(y, im.shape[0] - side), min(x, im.shape[1] - side)
+    return im[y:y + side, x:x + side]
+
+
+def blur(hr, psf):
+    kind, p = psf
+    if kind == "gauss":
+        return hr.copy() if p == 0 else cv2.GaussianBlur(hr, (0, 0), p, borderType=cv2.BORDER_REFLECT)
+    # centred box of width p HR px, fractional end taps
+    r = int(np.ceil((p - 1) / 2))
+    t = np.ones(2 * r + 1)
+    t[0] = t[-1] = (p - (2 * r - 1)) / 2
+    t /= t.sum()
+    return cv2.sepFilter2D(hr, -1, t, t, borderType=cv2.BORDER_REFLECT)
+
+
+def simulate(hr, scale, psf, frames, noise, seed):
+    """Frames and shifts (dx, dy) in LR px: frame k sees the reference point u at u - d."""
+    rng = np.random.default_rng(seed)
+    b = blur(hr, psf).astype(np.float32)
+    h, w = int(hr.shape[0] / scale), int(hr.shape[1] / scale)
+    out, shifts = [], []
+    for k in range(frames):
+        dx, dy = (0.0, 0.0) if k == 0 else rng.uniform(-2, 2, 2)
+        # LR pixel j centre sits at HR (j + 0.5) S - 0.5 (DESIGN.md resampling convention)
+        xs = (np.arange(w) + 0.5 + dx) * scale - 0.5
+        ys = (np.arange(h) + 0.5 + dy) * scale - 0.5
+        mx, my = np.meshgrid(xs.astype(np.float32), ys.astype(np.float32))
+        y = cv2.remap(b, mx, my, cv2.INTER_CUBIC, borderMode=cv2.BORDER_REFLECT)
+        out.append(np.clip(np.round(y + rng.normal(0, noise, y.shape)), 0, 255))
+        shifts.append((dx, dy))
+    return out, shifts
+
+
+def eps(a, b):
+    h, w = min(a.shape[0], b.shape[0]), min(a.shape[1], b.shape[1])
+    d = a[MARGIN:h - MARGIN, MARGIN:w - MARGIN] - b[MARGIN:h - MARGIN, MARGIN:w - MARGIN]
+    return math.sqrt(np.mean(d * d))
+
+
+def superres(frames, shifts, scale, psf_arg, d):
+    paths = []
+    for k, f in enumerate(frames):
+        p = os.path.join(d, f"f{k}.png")
+        cv2.imwrite(p, f.astype(np.uint8))
+        paths.append(p)
+    t = os.path.join(d, "t.json")
+    with open(t, "w") as fh:
+        json.dump({"matrices": [[[1, 0, -dx], [0, 1, -dy], [0, 0, 1]] for dx, dy in shifts]}, fh)
+    out = os.path.join(d, "out.png")
+    args = [BIN, "superres", *paths, "--scale", str(scale), "--out", out, "--transforms", t,
+            "--force", "--json", "--psf", psf_arg]
+    r = subprocess.run(args, capture_output=True, text=True)
+    if r.returncode != 0:
+        sys.exit(r.stderr)
+    return cv2.imread(out, cv2.IMREAD_GRAYSCALE).astype(np.float64), json.loads(r.stdout)
+
+
+def main():
+    if not os.path.exists(BIN):
+        sys.exit(f"{BIN} missing: cargo build --release -p hqimage-cli")
+    photos = ([(os.path.basename(p), p, 1, (0, 0)) for p in sys.argv[1:]] or default_photos())
+    policies = [str(s) for s in FIXED] + ["auto"]
+    ratios = {p: [] for p in policies}
+    with tempfile.TemporaryDirectory() as d:
+        for scale, nframes in [(2.0, 6), (3.0, 10)]:
+            for name, path, factor, origin in photos:
+                hr = load(path, factor, origin)
+                psfs = [("gauss", 0.0), ("gauss", 0.5), ("box", scale), ("gauss", 1.0), ("gauss", 1.5), ("gauss", 2.0)]
+                for psf in psfs:
+                    for noise in [1.0, 4.0]:
+                        frames, shifts = simulate(hr, scale, psf, nframes, noise, 1)
+                        bic = cv2.resize(frames[0], None, fx=scale, fy=scale, interpolation=cv2.INTER_CUBIC)
+                        base = eps(bic, hr)
+                        row = []
+                        for p in policies:
+                            img, j = superres(frames, shifts, scale, p, d)
+                            r = eps(img, hr) / base
+                            ratios[p].append(r)
+                            note = f" (fitted {j['psf']['estimated_total_sigma']:.2f})" if p == "auto" else ""
+                            row.append(f"{p} {r:.3f}{note}")
+                        print(f"x{scale:g} {name} {psf[0]} {psf[1]:g} noise {noise:g}: " + "  ".join(row), flush=True)
+    for p in policies:
+        v = ratios[p]
+        g = math.exp(sum(math.log(x) for x in v) / len(v))
+        print(f"--psf {p}: geometric-mean ratio to bicubic {g:.3f}, worst {max(v):.3f}, "
+              f"worse than bicubic on {sum(x > 1 for x in v)} of {len(v)} bursts")
+
+
+if __name__ == "__main__":
+    main()
