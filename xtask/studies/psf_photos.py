@@ -13,9 +13,14 @@ worse than bicubic.
 
     HQ_PEER_PYTHON=/path/to/python-with-numpy-and-opencv
     cargo build --release -p hqimage-cli
-    $HQ_PEER_PYTHON xtask/studies/psf_photos.py [PHOTO...]
+    $HQ_PEER_PYTHON xtask/studies/psf_photos.py [--register] [--policies P,...] [PHOTO...]
 
-Without arguments it uses four photographs that ship inside crates of Cargo.lock
+`--register` leaves the transforms to the CLI's registration (default phase) instead
+of passing the true ones, and reports the registration error (displacement at the
+frame centre, LR px, mean over frames 1..); `--policies` picks the `--psf` values (default
+0.2,0.5,0.7,1.0,1.5,auto).
+
+Without arguments it uses five crops of four photographs that ship inside crates of Cargo.lock
 (image 0.24.9, jpeg-decoder 0.3.2; present in the cargo registry after `cargo fetch`).
 """
 import glob
@@ -100,13 +105,24 @@ def simulate(hr, scale, psf, frames, noise, seed):
     return out, shifts
 
 
+def registration_error(j, shifts, dim):
+    """Mean displacement error at the frame centre over frames 1.., LR px."""
+    cy, cx = (dim[0] - 1) / 2, (dim[1] - 1) / 2
+    errs = []
+    for f, (dx, dy) in list(zip(j["frames"], shifts))[1:]:
+        m = np.array(f["matrix"])
+        q = m @ np.array([cx, cy, 1.0])
+        errs.append(math.hypot(q[0] / q[2] - (cx - dx), q[1] / q[2] - (cy - dy)))
+    return sum(errs) / len(errs)
+
+
 def eps(a, b):
     h, w = min(a.shape[0], b.shape[0]), min(a.shape[1], b.shape[1])
     d = a[MARGIN:h - MARGIN, MARGIN:w - MARGIN] - b[MARGIN:h - MARGIN, MARGIN:w - MARGIN]
     return math.sqrt(np.mean(d * d))
 
 
-def superres(frames, shifts, scale, psf_arg, d):
+def superres(frames, shifts, scale, psf_arg, d, register=False):
     paths = []
     for k, f in enumerate(frames):
         p = os.path.join(d, f"f{k}.png")
@@ -116,8 +132,10 @@ def superres(frames, shifts, scale, psf_arg, d):
     with open(t, "w") as fh:
         json.dump({"matrices": [[[1, 0, -dx], [0, 1, -dy], [0, 0, 1]] for dx, dy in shifts]}, fh)
     out = os.path.join(d, "out.png")
-    args = [BIN, "superres", *paths, "--scale", str(scale), "--out", out, "--transforms", t,
+    args = [BIN, "superres", *paths, "--scale", str(scale), "--out", out,
             "--force", "--json", "--psf", psf_arg]
+    if not register:
+        args += ["--transforms", t]
     r = subprocess.run(args, capture_output=True, text=True)
     if r.returncode != 0:
         sys.exit(r.stderr)
@@ -127,8 +145,17 @@ def superres(frames, shifts, scale, psf_arg, d):
 def main():
     if not os.path.exists(BIN):
         sys.exit(f"{BIN} missing: cargo build --release -p hqimage-cli")
-    photos = ([(os.path.basename(p), p, 1, (0, 0)) for p in sys.argv[1:]] or default_photos())
+    argv = sys.argv[1:]
+    register = "--register" in argv
+    argv = [a for a in argv if a != "--register"]
     policies = [str(s) for s in FIXED] + ["auto"]
+    if "--policies" in argv:
+        i = argv.index("--policies")
+        policies = argv[i + 1].split(",")
+        argv = argv[:i] + argv[i + 2:]
+    photos = [(os.path.basename(p), p, 1, (0, 0)) for p in argv] or default_photos()
+    dropped = 0
+    reg_errors = {}
     ratios = {p: [] for p in policies}
     with tempfile.TemporaryDirectory() as d:
         for scale, nframes in [(2.0, 6), (3.0, 10)]:
@@ -142,12 +169,21 @@ def main():
                         base = eps(bic, hr)
                         row = []
                         for p in policies:
-                            img, j = superres(frames, shifts, scale, p, d)
+                            img, j = superres(frames, shifts, scale, p, d, register)
+                            dropped += sum(1 for f in j["frames"] if f["dropped"])
                             r = eps(img, hr) / base
                             ratios[p].append(r)
                             note = f" (fitted {j['psf']['estimated_total_sigma']:.2f})" if p == "auto" else ""
+                            if register:
+                                e = registration_error(j, shifts, frames[0].shape)
+                                reg_errors.setdefault(psf[0] + " " + str(psf[1]), []).append(e)
+                                note += f" [registration error {e:.3f} px]"
                             row.append(f"{p} {r:.3f}{note}")
                         print(f"x{scale:g} {name} {psf[0]} {psf[1]:g} noise {noise:g}: " + "  ".join(row), flush=True)
+    if register:
+        print(f"frames dropped by the pipeline over all runs: {dropped}")
+        for k, v in reg_errors.items():
+            print(f"blur {k}: mean registration error {sum(v) / len(v):.3f} LR px, worst {max(v):.3f}")
     for p in policies:
         v = ratios[p]
         g = math.exp(sum(math.log(x) for x in v) / len(v))

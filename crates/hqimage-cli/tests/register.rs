@@ -6,15 +6,14 @@ use std::process::Command;
 use imaging::Transform;
 use imaging::warp::{WarpOptions, warp};
 
+mod support;
+
 fn bin() -> Command {
     Command::new(env!("CARGO_BIN_EXE_hqimage"))
 }
 
-fn scratch(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("hqimage-reg-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
+fn scratch(name: &str) -> support::Scratch {
+    support::Scratch::new("hqimage-reg", name)
 }
 
 /// A reference and a moving image with `x_mov = H x_ref`, written as 8-bit PNGs.

@@ -5,15 +5,14 @@ use std::process::Command;
 
 use imaging::Transform;
 
+mod support;
+
 fn bin() -> Command {
     Command::new(env!("CARGO_BIN_EXE_hqimage"))
 }
 
-fn scratch(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("hqimage-sr-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
+fn scratch(name: &str) -> support::Scratch {
+    support::Scratch::new("hqimage-sr", name)
 }
 
 /// Four 48x40 frames of a scene seen at quarter-pixel shifts, with their true matrices.

@@ -29,9 +29,10 @@
 //! σ = 1 came out 1.0–3.2x the error of bicubic interpolation, while one with σ = 0.2
 //! on bursts blurred by σ = 2 stayed within 0.99–1.06x of it) — so the PSF used is a
 //! fraction ([`BlindPsfConfig::deblur_fraction`], default one half) of the fitted
-//! width: it removes the aliasing and part of the blur. Measured on 120 bursts of five
-//! photographs made by an independent (OpenCV) simulator at ×2 and ×3, blur from none
-//! to σ 2 HR px or area averaging, noise σ 1 and 4 (`xtask/studies/psf_photos.py`):
+//! width: it removes the aliasing and part of the blur. Measured on 120 bursts of
+//! five crops of four photographs made by an independent (OpenCV) simulator at ×2
+//! and ×3, blur from none to σ 2 HR px or area averaging, noise σ 1 and 4
+//! (`xtask/studies/psf_photos.py`):
 //! geometric-mean `eps_re` 0.70x bicubic with the estimate against 0.88x for a fixed
 //! σ 1 and 0.72x for a fixed σ 0.2, worse than bicubic on 3 bursts against 26 and 19;
 //! on 48 bursts of the procedural scenes at ×2 (`examples/blind_psf.rs`) 0.83x
