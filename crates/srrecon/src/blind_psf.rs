@@ -190,6 +190,23 @@ impl BlurEstimate {
 /// (module docs). `noise_sigma` is the frames' noise level in grey levels, estimated
 /// from them when `None`. Frames smaller than 16 x 16 pixels are left out; errors on no
 /// frames, non-finite pixels, `scale <= 1`, no frame large enough, or a bad config.
+///
+/// ```
+/// use imaging::forward::ForwardModel;
+/// use imaging::resample::Psf;
+/// use imaging::scenes::{Scene, render};
+/// use srrecon::blind_psf::{BlindPsfConfig, estimate_blur};
+///
+/// // a burst of 4 frames at x2 through a Gaussian PSF of sigma 1.5 HR pixels
+/// let scene = render(Scene::Foliage, (192, 192), 4).unwrap();
+/// let model = ForwardModel { frames: 4, scale: 2.0, psf: Psf::Gaussian { sigma: 1.5 }, ..Default::default() };
+/// let frames = model.simulate(scene.view()).unwrap().frames;
+/// let refs: Vec<_> = frames.iter().collect();
+/// let est = estimate_blur(&refs, 2.0, None, &BlindPsfConfig::default()).unwrap();
+/// assert!((est.total_sigma - 1.5).abs() <= 0.3, "{est:?}");
+/// // the reconstruction gets half of it
+/// assert!((est.psf_sigma - 0.5 * est.total_sigma).abs() < 1e-12);
+/// ```
 pub fn estimate_blur(
     frames: &[&Image],
     scale: f64,
