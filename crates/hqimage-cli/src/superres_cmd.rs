@@ -15,7 +15,7 @@
 //! is the thesis's unregularised robust L1 reconstruction after Farsiu et al. (its
 //! Table 3.3 setting), which amplifies noise on noisy bursts. The imaging model's PSF
 //! is a Gaussian of `--psf SIGMA` HR pixels; by default (`--psf auto`) its width is
-//! estimated from the frames' power spectrum and half the fitted blur is used
+//! estimated from the frames' power spectrum and 0.7 of the fitted blur is used
 //! (`srrecon::blind_psf`: an assumed PSF wider than the real one makes the result
 //! ring, a narrower one only leaves part of the blur in; JSON `psf`); `--blur-field`
 //! estimates how each frame's blur varies around it over the image (`srrecon::blur_field`);
@@ -64,19 +64,29 @@ pub enum Channels {
 /// The PSF of `hqimage superres`: given, or estimated from the frames.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum PsfChoice {
-    /// Estimated blindly (`srrecon::blind_psf`).
-    Auto,
+    /// Estimated blindly (`srrecon::blind_psf`), this fraction of the fitted blur used
+    /// (`None`: the default fraction).
+    Auto(Option<f64>),
     /// A Gaussian of this standard deviation, HR pixels.
     Sigma(f64),
 }
 
 fn parse_psf(v: &str) -> Result<PsfChoice, String> {
-    if v.eq_ignore_ascii_case("auto") {
-        return Ok(PsfChoice::Auto);
+    let lower = v.to_ascii_lowercase();
+    if lower == "auto" {
+        return Ok(PsfChoice::Auto(None));
+    }
+    if let Some(f) = lower.strip_prefix("auto:") {
+        return match f.parse::<f64>() {
+            Ok(f) if (0.0..=1.0).contains(&f) => Ok(PsfChoice::Auto(Some(f))),
+            _ => Err(format!("{v}: the fraction after `auto:` must be in [0, 1]")),
+        };
     }
     match v.parse::<f64>() {
         Ok(s) if s.is_finite() && s > 0.0 => Ok(PsfChoice::Sigma(s)),
-        _ => Err(format!("{v} is neither `auto` nor a finite number > 0")),
+        _ => Err(format!(
+            "{v} is neither `auto`, `auto:FRACTION` nor a finite number > 0"
+        )),
     }
 }
 
@@ -122,10 +132,10 @@ pub struct SuperresArgs {
     #[arg(long, value_name = "SIGMA")]
     pub noise: Option<f64>,
     /// Gaussian PSF of the imaging model: standard deviation in output (HR) pixels, or
-    /// `auto` to estimate it from the frames' spectrum and use half the fitted blur
-    /// (a PSF assumed too wide makes the result ring; one too narrow only leaves part
-    /// of the blur in)
-    #[arg(long = "psf", value_name = "SIGMA|auto", default_value = "auto", value_parser = parse_psf)]
+    /// `auto` to estimate it from the frames' spectrum and use 0.7 of the fitted blur
+    /// (`auto:FRACTION` for another fraction; a PSF assumed too wide makes the result
+    /// ring, one too narrow only leaves part of the blur in)
+    #[arg(long = "psf", value_name = "SIGMA|auto[:FRACTION]", default_value = "auto", value_parser = parse_psf)]
     pub psf: PsfChoice,
     /// Estimate a smoothly varying blur per frame around the PSF (frames blurred
     /// differently: focus breathing, lens softness towards the corners).
@@ -260,7 +270,13 @@ pub fn run(args: &SuperresArgs) -> CliResult<()> {
     cfg.reconstruction.operator.scale = args.scale;
     match args.psf {
         PsfChoice::Sigma(sigma) => cfg.reconstruction.operator.psf = Psf::Gaussian { sigma },
-        PsfChoice::Auto => cfg.blind_psf = Some(BlindPsfConfig::default()),
+        PsfChoice::Auto(fraction) => {
+            let d = BlindPsfConfig::default();
+            cfg.blind_psf = Some(BlindPsfConfig {
+                deblur_fraction: fraction.unwrap_or(d.deblur_fraction),
+                ..d
+            });
+        }
     }
     cfg.reconstruction.blur_field = args.blur_field.then(BlurFieldConfig::default);
     cfg.reconstruction.illumination = (!args.no_illumination).then(IlluminationConfig::default);
@@ -380,7 +396,7 @@ pub fn run(args: &SuperresArgs) -> CliResult<()> {
                 "fit_rms": e.fit_rms,
             }),
             (None, PsfChoice::Sigma(s)) => serde_json::json!({"sigma": s, "source": "given"}),
-            (None, PsfChoice::Auto) => serde_json::Value::Null,
+            (None, PsfChoice::Auto(_)) => serde_json::Value::Null,
         };
         let v = serde_json::json!({
             "output": args.out.display().to_string(),

@@ -204,7 +204,10 @@ fn superres_estimates_the_psf_by_default() {
     assert_eq!(psf["source"], "estimated", "{psf}");
     let used = psf["sigma"].as_f64().unwrap();
     let total = psf["estimated_total_sigma"].as_f64().unwrap();
-    assert!((used - 0.5 * total).abs() < 1e-9 && used <= 0.4, "{psf}");
+    assert!((used - 0.7 * total).abs() < 1e-9 && used <= 0.4, "{psf}");
+    let (vf, _) = run(&["--psf", "auto:0.5"]);
+    let half = vf["psf"]["sigma"].as_f64().unwrap();
+    assert!((half - 0.5 * vf["psf"]["estimated_total_sigma"].as_f64().unwrap()).abs() < 1e-9);
     let (v1, e_fixed) = run(&["--psf", "1"]);
     assert_eq!(v1["psf"], serde_json::json!({"sigma": 1.0, "source": "given"}));
     let lr0 = imaging::io::load_grey(&frames[0]).unwrap();
@@ -271,6 +274,7 @@ fn superres_bad_usage_exits_2() {
     assert_eq!(run(&["--scale", "2", "--psf", "0"]), Some(2));
     assert_eq!(run(&["--scale", "2", "--psf", "nan"]), Some(2));
     assert_eq!(run(&["--scale", "2", "--psf", "wide"]), Some(2));
+    assert_eq!(run(&["--scale", "2", "--psf", "auto:1.5"]), Some(2));
     let bad = d.join("bad.json");
     std::fs::write(&bad, r#"{"matrices": [[[1,0,0],[0,1,0],[0,0,1]]]}"#).unwrap();
     assert_eq!(

@@ -9,8 +9,11 @@
 //! bicubic interpolation.
 //!
 //! ```text
-//! cargo run --release -p srrecon --example blind_psf
+//! cargo run --release -p srrecon --example blind_psf [deblur_fraction]
 //! ```
+//!
+//! (`deblur_fraction`: the share of the fitted blur the reconstruction uses, default
+//! `BlindPsfConfig::default()`'s.)
 
 mod support;
 
@@ -26,6 +29,14 @@ use support::{Setup, eps, simulate};
 const FIXED_SIGMA: f64 = 1.0;
 
 fn main() {
+    let defaults = BlindPsfConfig::default();
+    let blind = BlindPsfConfig {
+        deblur_fraction: std::env::args()
+            .nth(1)
+            .and_then(|a| a.parse().ok())
+            .unwrap_or(defaults.deblur_fraction),
+        ..defaults
+    };
     let scale = 2.0;
     let truths = [
         Psf::None,
@@ -56,7 +67,7 @@ fn main() {
                 let b = simulate(scene, setup.seed, &model);
                 let baseline = eps(&bicubic(b.frames[0].view(), scale).expect("bicubic"), &b.truth);
                 let refs: Vec<_> = b.frames.iter().collect();
-                let est = estimate_blur(&refs, scale, None, &BlindPsfConfig::default()).expect("estimate");
+                let est = estimate_blur(&refs, scale, None, &blind).expect("estimate");
                 let run = |psf: Psf| {
                     let cfg = ReconstructionConfig {
                         operator: OperatorConfig {
@@ -85,6 +96,7 @@ fn main() {
             }
         }
     }
+    println!("deblur fraction {}", blind.deblur_fraction);
     for (name, v) in names.iter().zip(&ratios) {
         let geomean = (v.iter().map(|r| r.ln()).sum::<f64>() / v.len() as f64).exp();
         let worst = v.iter().copied().fold(0.0, f64::max);

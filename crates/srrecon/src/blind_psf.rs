@@ -28,15 +28,26 @@
 //! rings (on photographs blurred by σ = 0–0.5 HR px at ×2, a reconstruction with
 //! σ = 1 came out 1.0–3.2x the error of bicubic interpolation, while one with σ = 0.2
 //! on bursts blurred by σ = 2 stayed within 0.99–1.06x of it) — so the PSF used is a
-//! fraction ([`BlindPsfConfig::deblur_fraction`], default one half) of the fitted
-//! width: it removes the aliasing and part of the blur. Measured on 120 bursts of
-//! five crops of four photographs made by an independent (OpenCV) simulator at ×2
-//! and ×3, blur from none to σ 2 HR px or area averaging, noise σ 1 and 4
-//! (`xtask/studies/psf_photos.py`):
-//! geometric-mean `eps_re` 0.70x bicubic with the estimate against 0.88x for a fixed
-//! σ 1 and 0.72x for a fixed σ 0.2, worse than bicubic on 3 bursts against 26 and 19;
-//! on 48 bursts of the procedural scenes at ×2 (`examples/blind_psf.rs`) 0.83x
-//! against 1.00x for a fixed σ 1 (0.66x with the true PSF).
+//! fraction ([`BlindPsfConfig::deblur_fraction`], default 0.7) of the fitted width.
+//! The fraction was chosen on three families of bursts, geometric-mean `eps_re` /
+//! bicubic with true transforms:
+//!
+//! | fraction | photographs, OpenCV simulator (120) | ch 3.7.3 sets, σ 1 and 6 (6) | procedural scenes (48) |
+//! |---:|---:|---:|---:|
+//! | 0.5 | 0.702 (worst 1.35, 3 above bicubic) | 0.914 | 0.827 (6 above) |
+//! | 0.6 | 0.696 (worst 1.92, 4 above) | 0.851 | 0.791 (8 above) |
+//! | **0.7** | 0.700 (worst 2.50, 6 above) | 0.784 | 0.787 (10 above) |
+//! | 0.8 | 0.711 (worst 2.92, 10 above) | 0.722 | 0.854 (12 above) |
+//! | fixed σ 1 (no estimate) | 0.882 (worst 3.22, 26 above) | 0.856 | 1.001 (15 above) |
+//! | true PSF | — | 0.678 | 0.662 (4 above) |
+//!
+//! (photographs: five crops of four photographs at ×2 and ×3, blur from none to σ 2
+//! HR px or area averaging, noise σ 1 and 4, `xtask/studies/psf_photos.py --policies
+//! auto:0.5,auto:0.6,auto,auto:0.8`; the sets: `xtask/studies/psf_thesis_sets.py
+//! --policies ...`; procedural: `cargo run --release -p srrecon --example blind_psf
+//! FRACTION`, ×2.) 0.7 has the lowest geometric mean over the three families. The
+//! worst photograph case is one that is soft itself, imaged with no further blur: the
+//! fit reads its softness as lens blur. When the blur is known, give it.
 
 use imaging::Image;
 use ndarray::ArrayView2;
@@ -88,7 +99,7 @@ pub struct BlindPsfConfig {
     /// Grid step of `β` (> 0). Default 0.1.
     pub exponent_step: f64,
     /// Fraction of the fitted width the reconstruction's PSF gets, in [0, 1] (module
-    /// docs). Default 0.5.
+    /// docs). Default 0.7.
     pub deblur_fraction: f64,
 }
 
@@ -103,7 +114,7 @@ impl Default for BlindPsfConfig {
             sigma_step: 0.05,
             exponent_range: (0.5, 4.0),
             exponent_step: 0.1,
-            deblur_fraction: 0.5,
+            deblur_fraction: 0.7,
         }
     }
 }
@@ -204,8 +215,8 @@ impl BlurEstimate {
 /// let refs: Vec<_> = frames.iter().collect();
 /// let est = estimate_blur(&refs, 2.0, None, &BlindPsfConfig::default()).unwrap();
 /// assert!((est.total_sigma - 1.5).abs() <= 0.3, "{est:?}");
-/// // the reconstruction gets half of it
-/// assert!((est.psf_sigma - 0.5 * est.total_sigma).abs() < 1e-12);
+/// // the reconstruction gets `deblur_fraction` (0.7) of it
+/// assert!((est.psf_sigma - 0.7 * est.total_sigma).abs() < 1e-12);
 /// ```
 pub fn estimate_blur(
     frames: &[&Image],
@@ -642,7 +653,7 @@ mod tests {
                     "x{scale} sigma {sigma}: {est:?}"
                 );
                 assert!((est.spectral_exponent - 2.0).abs() <= 0.5, "{est:?}");
-                assert!((est.psf_sigma - 0.5 * est.total_sigma).abs() < 1e-12);
+                assert!((est.psf_sigma - 0.7 * est.total_sigma).abs() < 1e-12);
             }
         }
     }

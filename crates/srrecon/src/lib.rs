@@ -49,11 +49,11 @@
 //!   reconstruction from 0.64x to 0.61x bicubic at σ 1).
 //! - [`blind_psf`]: the PSF's width estimated from the frames' power spectrum (a
 //!   power-law scene through a Gaussian PSF, aliases folded in) for bursts whose blur
-//!   is not known; half the fitted blur is used, since a PSF assumed too wide makes the
-//!   result ring while one too narrow only leaves blur in
+//!   is not known; 0.7 of the fitted blur is used, since a PSF assumed too wide makes
+//!   the result ring while one too narrow only leaves blur in
 //!   ([`PipelineConfig::blind_psf`], the CLI's default `--psf auto`; on 48 bursts of
-//!   other scenes at x2 with blur from none to σ 2 HR px, 0.83x bicubic against 1.00x
-//!   for a fixed σ 1, `examples/blind_psf.rs`).
+//!   other scenes at x2 with blur from none to σ 2 HR px, 0.79x bicubic against 1.00x
+//!   for a fixed σ 1, `examples/blind_psf.rs`; figures for photographs in the module).
 //! - [`reconstruct()`] / [`reconstruct_with`]: the whole reconstruction from known transforms, with per-frame
 //!   illumination compensation and down-weighting / dropping of frames the model does
 //!   not explain, reported per frame; [`Pipeline`] adds registration by a `register`
