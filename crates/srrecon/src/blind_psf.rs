@@ -53,10 +53,11 @@ use imaging::Image;
 use ndarray::ArrayView2;
 use rayon::prelude::*;
 use register::phasecorr::hann;
-use rustfft::FftPlanner;
 use rustfft::num_complex::Complex64;
+use rustfft::{FftDirection, FftPlanner};
 
 use crate::error::{Error, Result};
+use crate::frames::check_image;
 use crate::noise::{NoiseConfig, estimate_noise};
 use crate::psf::Psf;
 
@@ -231,15 +232,9 @@ pub fn estimate_blur(
     if !(scale.is_finite() && scale > 1.0) {
         return Err(Error::InvalidScale(scale));
     }
-    for (index, f) in frames.iter().enumerate() {
-        if let Some(((y, x), _)) = f.indexed_iter().find(|(_, v)| !v.is_finite()) {
-            return Err(Error::NonFinite {
-                what: "frame",
-                index,
-                x,
-                y,
-            });
-        }
+    // empty frames are left out below with the other too-small ones
+    for (index, f) in frames.iter().enumerate().filter(|(_, f)| !f.is_empty()) {
+        check_image(f.view(), "frame", index)?;
     }
     let usable: Vec<&Image> = frames
         .iter()
@@ -355,29 +350,36 @@ fn binned_periodogram(f: ArrayView2<'_, f32>, config: &BlindPsfConfig) -> (Vec<f
         .indexed_iter()
         .map(|((y, x), &v)| Complex64::new((v as f64 - mean) * wy[y] * wx[x], 0.0))
         .collect();
+    fft2(&mut buf, (h, w), FftDirection::Forward);
+    let mut sums = vec![0.0; config.bins];
+    let mut counts = vec![0usize; config.bins];
+    for (i, c) in buf.iter().enumerate() {
+        if let Some(b) = bin_of(frequency(i / w, h), frequency(i % w, w), config) {
+            sums[b] += c.norm_sqr() / energy;
+            counts[b] += 1;
+        }
+    }
+    (sums, counts)
+}
+
+/// In-place 2-D FFT of a row-major `h x w` buffer (rows, then columns).
+fn fft2(buf: &mut [Complex64], (h, w): (usize, usize), direction: FftDirection) {
     let mut planner = FftPlanner::<f64>::new();
-    let row_fft = planner.plan_fft_forward(w);
+    let row_fft = planner.plan_fft(w, direction);
     for row in buf.chunks_exact_mut(w) {
         row_fft.process(row);
     }
-    let col_fft = planner.plan_fft_forward(h);
+    let col_fft = planner.plan_fft(h, direction);
     let mut col = vec![Complex64::new(0.0, 0.0); h];
-    let mut sums = vec![0.0; config.bins];
-    let mut counts = vec![0usize; config.bins];
     for x in 0..w {
         for (y, c) in col.iter_mut().enumerate() {
             *c = buf[y * w + x];
         }
         col_fft.process(&mut col);
-        let fx = frequency(x, w);
         for (y, c) in col.iter().enumerate() {
-            if let Some(b) = bin_of(frequency(y, h), fx, config) {
-                sums[b] += c.norm_sqr() / energy;
-                counts[b] += 1;
-            }
+            buf[y * w + x] = *c;
         }
     }
-    (sums, counts)
 }
 
 /// One alias of a model frequency: `ln f` and `4π² f²`, `f` in cycles per HR pixel.
@@ -495,6 +497,7 @@ fn search(
         .map(|&sigma| {
             let s2 = sigma * sigma;
             let mut base = vec![0.0; samples.len()];
+            let mut ratios = Vec::with_capacity(samples.len());
             let mut best = worst;
             for &exponent in exponents {
                 for (b, s) in base.iter_mut().zip(samples) {
@@ -505,7 +508,7 @@ fn search(
                     *b = sum * 9.0 / s.len() as f64;
                 }
                 for &floor in floors {
-                    let error = amplitude_fit_error(observed, &base, floor);
+                    let error = amplitude_fit_error(observed, &base, floor, &mut ratios);
                     if error < best.error {
                         best = Fit {
                             sigma,
@@ -523,7 +526,8 @@ fn search(
 
 /// Least squared log-ratio `Σ (ln P_i - ln(A b_i + floor))²` over the amplitude `A`:
 /// a coarse search in `ln A` around the median ratio, refined by golden section.
-fn amplitude_fit_error(observed: &[f64], base: &[f64], floor: f64) -> f64 {
+/// `ratios` is scratch space (no allocation per call).
+fn amplitude_fit_error(observed: &[f64], base: &[f64], floor: f64, ratios: &mut Vec<f64>) -> f64 {
     let error = |ln_a: f64| -> f64 {
         let a = ln_a.exp();
         observed
@@ -535,12 +539,14 @@ fn amplitude_fit_error(observed: &[f64], base: &[f64], floor: f64) -> f64 {
             })
             .sum()
     };
-    let mut ratios: Vec<f64> = observed
-        .iter()
-        .zip(base)
-        .filter(|(_, b)| **b > 0.0)
-        .map(|(p, b)| ((p.exp() - floor).max(1e-12 * p.exp()) / b).ln())
-        .collect();
+    ratios.clear();
+    ratios.extend(
+        observed
+            .iter()
+            .zip(base)
+            .filter(|(_, b)| **b > 0.0)
+            .map(|(p, b)| ((p.exp() - floor).max(1e-12 * p.exp()) / b).ln()),
+    );
     if ratios.is_empty() {
         return error(0.0);
     }
@@ -598,21 +604,7 @@ mod tests {
                 Complex64::from_polar(amp, phase)
             })
             .collect();
-        let mut planner = FftPlanner::<f64>::new();
-        let fft = planner.plan_fft_inverse(n);
-        for row in buf.chunks_exact_mut(n) {
-            fft.process(row);
-        }
-        let mut col = vec![Complex64::new(0.0, 0.0); n];
-        for x in 0..n {
-            for (y, c) in col.iter_mut().enumerate() {
-                *c = buf[y * n + x];
-            }
-            fft.process(&mut col);
-            for (y, c) in col.iter().enumerate() {
-                buf[y * n + x] = *c;
-            }
-        }
+        fft2(&mut buf, (n, n), FftDirection::Inverse);
         let re: Vec<f64> = buf.iter().map(|c| c.re).collect();
         let mean = re.iter().sum::<f64>() / re.len() as f64;
         let sd = (re.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / re.len() as f64).sqrt();

@@ -2,7 +2,7 @@
 
 mod common;
 
-use common::{add_noise, rmse_inner, scene};
+use common::{add_noise_to_burst, rmse_inner, scene};
 use imaging::Image;
 use imaging::geometry::{Model, Transform};
 use ndarray::ArrayView2;
@@ -30,13 +30,7 @@ fn translated_burst() -> (Image, Vec<Image>, Vec<Transform>, OperatorConfig) {
     .collect();
     let op = Operator::new(lr, &[lr; 6], &t, None, &cfg).unwrap();
     let hr = scene(op.hr_dim());
-    let frames = op
-        .forward(hr.view())
-        .unwrap()
-        .iter()
-        .enumerate()
-        .map(|(k, f)| add_noise(f, 1.0, k as u64))
-        .collect();
+    let frames = add_noise_to_burst(&op.forward(hr.view()).unwrap(), 1.0, 0);
     (hr, frames, t, cfg)
 }
 
@@ -170,13 +164,7 @@ fn periodic_burst(far: bool) -> (Image, Vec<Image>, Vec<Transform>, OperatorConf
         };
         128.0 + tile + 30.0 * (tau * u).sin() * (tau * 2.0 * v).cos()
     });
-    let frames = op
-        .forward(hr.view())
-        .unwrap()
-        .iter()
-        .enumerate()
-        .map(|(k, f)| add_noise(f, 1.0, 40 + k as u64))
-        .collect();
+    let frames = add_noise_to_burst(&op.forward(hr.view()).unwrap(), 1.0, 40);
     (hr, frames, t, cfg)
 }
 

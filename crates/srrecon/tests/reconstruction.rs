@@ -3,7 +3,7 @@
 
 mod common;
 
-use common::{add_noise, motions, rmse_inner, scene};
+use common::{add_noise_to_burst, motions, rmse_inner, scene};
 use imaging::Image;
 use imaging::geometry::Transform;
 use ndarray::Array2;
@@ -118,12 +118,7 @@ fn conjugate_gradients_beat_steepest_descent() {
 fn one_outlier_frame_is_dropped_and_does_not_spoil_the_result() {
     let lr = (48, 48);
     let b = burst(lr, 1.8, 8, Psf::Gaussian { sigma: 2f64.sqrt() }, 21);
-    let noisy: Vec<Image> = b
-        .frames
-        .iter()
-        .enumerate()
-        .map(|(k, f)| add_noise(f, 2.0, 100 + k as u64))
-        .collect();
+    let noisy: Vec<Image> = add_noise_to_burst(&b.frames, 2.0, 100);
     let mut bad = noisy.clone();
     // frame 5 shows a different scene (a mis-registered or foreign frame)
     bad[5] = bad[5].slice(ndarray::s![..;-1, ..]).to_owned();
@@ -312,12 +307,7 @@ fn robust_btv_descends_and_conjugate_gradients_go_further() {
     use srrecon::regularize::BtvConfig;
     use srrecon::robust::{RobustMethod, robust};
     let b = burst((40, 40), 1.8, 6, Psf::Gaussian { sigma: 1.0 }, 13);
-    let noisy: Vec<Image> = b
-        .frames
-        .iter()
-        .enumerate()
-        .map(|(k, f)| add_noise(f, 4.0, 50 + k as u64))
-        .collect();
+    let noisy: Vec<Image> = add_noise_to_burst(&b.frames, 4.0, 50);
     let op = Operator::new((40, 40), &[(40, 40); 6], &b.transforms, None, &b.cfg).unwrap();
     let w: Vec<Array2<f32>> = (0..6).map(|k| op.support(k).unwrap()).collect();
     let sys = System::new(&op, &noisy, &w).unwrap();
@@ -369,12 +359,7 @@ fn paste_object(frame: &mut Image, (y0, x0): (usize, usize), side: usize) {
 fn moving_objects_are_masked_pixel_by_pixel() {
     let lr = (64, 64);
     let b = burst(lr, 2.0, 6, Psf::Gaussian { sigma: 1.0 }, 41);
-    let frames: Vec<Image> = b
-        .frames
-        .iter()
-        .enumerate()
-        .map(|(k, f)| add_noise(f, 2.0, 70 + k as u64))
-        .collect();
+    let frames: Vec<Image> = add_noise_to_burst(&b.frames, 2.0, 70);
     // an object moving slowly through every frame but the reference, so that
     // several frames are wrong at the same place, and no frame is an outlier as a whole
     let mut moving = frames.clone();

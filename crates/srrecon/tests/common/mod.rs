@@ -80,3 +80,12 @@ pub fn add_noise(img: &Image, sigma: f64, seed: u64) -> Image {
     let mut rng = Rng::new(seed);
     img.mapv(|v| v + (sigma * rng.gauss()) as f32)
 }
+
+/// Every frame with its own white noise: frame `k` gets [`add_noise`] with `seed + k`.
+pub fn add_noise_to_burst(frames: &[Image], sigma: f64, seed: u64) -> Vec<Image> {
+    frames
+        .iter()
+        .enumerate()
+        .map(|(k, f)| add_noise(f, sigma, seed + k as u64))
+        .collect()
+}
