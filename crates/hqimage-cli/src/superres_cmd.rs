@@ -384,6 +384,7 @@ pub fn run(args: &SuperresArgs) -> CliResult<()> {
                 })),
                 "btv_weight": m.btv_weight,
                 "tikhonov_weight": m.tikhonov_weight,
+                "gaussian_share": m.gaussian_share,
                 "edge_epsilon": m.edge_epsilon,
             })
         });

@@ -47,7 +47,11 @@
 //! --policies ...`; procedural: `cargo run --release -p srrecon --example blind_psf
 //! FRACTION`, ×2.) 0.7 has the lowest geometric mean over the three families. The
 //! worst photograph case is one that is soft itself, imaged with no further blur: the
-//! fit reads its softness as lens blur. When the blur is known, give it.
+//! fit reads its softness as lens blur. When the blur is known, give it. (The table
+//! predates the smooth-scene prior of [`crate::map::SmoothScenes`], which changes
+//! only the procedural column, through its `texture` bursts: the `blind_psf` example
+//! now gives 0.730 at 0.7 (4 above bicubic), 0.932 with σ 1, 0.619 with the true PSF;
+//! the photographs and the ch 3.7.3 sets are unchanged.)
 
 use imaging::Image;
 use ndarray::ArrayView2;

@@ -53,6 +53,39 @@
 //! the optimum moves to `c_λ` ≈ 0.3–0.4, `c_μ` ≈ 0.01, 1.2 % better there and 1 % worse
 //! with the correct PSF; the defaults assume the model the caller gives is right.)
 //!
+//! # Scenes without edges (adaptive smoothness weight)
+//!
+//! BTV's Laplacian-tailed prior describes scenes made of edges: most differences
+//! small, a few large. Fractal texture (bark, sand, clouds, foliage far away, the
+//! `texture` scene) has differences close to Gaussian, and there the Gaussian
+//! smoothness term is the better model: with `c_μ` = [`AUTO_SMOOTHNESS`] such bursts
+//! came out near or worse than bicubic, and no `c_λ` fixed it. The scene's tails are
+//! measured by the excess kurtosis `κ = k₄ / k₂²` of the nearest differences of the
+//! pilot with the pilot's noise removed: second and fourth cumulants of independent
+//! sums add, and the noise's are measured on the bicubic interpolation of a white-noise
+//! field of `σ̂` (at non-integer scales its variance varies with the sampling phase, so
+//! its `k₄` is not zero). Gaussian differences have `κ = 0`, Laplacian ones 3; scenes of
+//! edges, and every photograph measured, far more (the bicubic pilot lowers it: about
+//! 2.5–8 on the `mixed`, `text`, `foliage` scenes, 20–60 on photographs; 0.4–0.9 on
+//! `texture`). With [`MapConfig::smooth_scenes`] set, the smoothness constant becomes
+//!
+//! ```text
+//! c_μ' = c_μ + c_G w,      w = clamp(1 - κ / κ₀, 0, 1) for κ >= 0,  clamp(1 + κ / κ₋, 0, 1) below
+//! ```
+//!
+//! (`κ₀` = [`SmoothScenes::kurtosis`], `κ₋` = [`SmoothScenes::light_tails`]: bounded
+//! differences, `κ < 0`, are periodic or binary structure such as a blurred
+//! checkerboard, which BTV suits; `c_G` = [`SmoothScenes::smoothness`]; `w` = 0
+//! when noise is nine tenths of the pilot's difference variance, where `κ` is not
+//! measurable). Measured by `examples/smooth_scenes.rs` on 42 bursts (the
+//! `cross_validation` example's 24, six of `mixed` and `foliage` at x1.5, 12 of
+//! `sinusoids` and `checkerboard`; true transforms and PSFs), geometric-mean ratio to
+//! bicubic: `texture` 0.732 -> 0.568, `sinusoids` (`κ` 0.13–0.22) 0.750 -> 0.357, the
+//! 30 others unchanged at 0.548 (`w` = 0 on each, the checkerboard's `κ` -0.5 to -0.9
+//! included); `κ₀` 1 / 2 / 3 gave 0.582 / 0.566 / 0.566 on `texture` but 3 moved the
+//! others to 0.596. The ch 3.7.3 sets (`buildings`, `κ` 4–5) and the photograph bursts
+//! of `xtask/studies/psf_photos.py` (`κ` 20–60) are unchanged.
+//!
 //! # Cross-validated weight (optional)
 //!
 //! The calibrated `c_λ` is a compromise over scenes: the best constant of a given
@@ -114,13 +147,17 @@
 //! ```
 
 use imaging::Image;
-use ndarray::{ArrayView2, Zip};
+use imaging::noise::add_gaussian_noise;
+use ndarray::{Array2, ArrayView2, Zip};
 
+use crate::baseline::bicubic;
 use crate::descent::{Descent, Penalty, StepRule, Terms, minimise};
 use crate::error::{Error, Result};
 use crate::least_squares::{SolveReport, check_x0};
 use crate::noise::{NoiseConfig, estimate_noise};
-use crate::regularize::{BtvConfig, btv_mean_abs_difference, btv_mean_curvature, tikhonov_energy};
+use crate::regularize::{
+    BtvConfig, btv_mean_abs_difference, btv_mean_curvature, difference_moments, tikhonov_energy,
+};
 use crate::spectral::{Preconditioner, SpectralModel};
 use crate::system::System;
 
@@ -197,6 +234,37 @@ pub const AUTO_BTV: f64 = 0.2;
 pub const AUTO_SMOOTHNESS: f64 = 0.005;
 /// Default edge scale `κ` of [`MapConfig::edge`].
 pub const EDGE_SCALE: f64 = 2.0;
+
+/// How the smoothness constant `c_μ` of [`Weights::Auto`] grows on scenes whose
+/// differences are near Gaussian (module docs, "Scenes without edges").
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SmoothScenes {
+    /// `κ₀` (> 0): excess kurtosis of the scene's nearest differences at and above
+    /// which nothing is added (Gaussian differences have 0, Laplacian ones 3). Default
+    /// 1.5, half way.
+    pub kurtosis: f64,
+    /// `κ₋` (> 0): excess kurtosis below zero at and beyond which nothing is added
+    /// either. Bounded differences (`κ < 0`: the ramps of a blurred checkerboard or
+    /// grid, `κ` -0.5 to -0.9) are structure, not Gaussian texture, and BTV suits them;
+    /// with the Gaussian share there the checkerboard bursts came out 0.33–0.52x
+    /// bicubic -> 0.57–0.70x. Default 0.25 (about the spread of `κ` estimated on
+    /// Gaussian texture).
+    pub light_tails: f64,
+    /// `c_G` (>= 0): added to `c_μ` for Gaussian differences (`κ` = 0), in proportion
+    /// below `κ₀`. Default 0.2: on the `texture` bursts 0.1 and 0.3 gave 0.586 and
+    /// 0.569 against 0.568 (module docs).
+    pub smoothness: f64,
+}
+
+impl Default for SmoothScenes {
+    fn default() -> Self {
+        Self {
+            kurtosis: 1.5,
+            light_tails: 0.25,
+            smoothness: 0.2,
+        }
+    }
+}
 
 /// How [`map`] chooses `c_λ` by K-fold cross-validation over the frames (module docs).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -280,6 +348,11 @@ pub struct MapConfig {
     /// Floor of the preconditioner's symbol, as a fraction of the data curvature
     /// `a`. Default 1e-3.
     pub preconditioner_floor: f64,
+    /// Raise `c_μ` of [`Weights::Auto`] on scenes whose differences are near Gaussian
+    /// (module docs, "Scenes without edges"), measured on `x0`, which is taken to be
+    /// the bicubic interpolation of one frame (as [`crate::reconstruct()`] makes it).
+    /// Default `Some(SmoothScenes::default())`; `None`: `c_μ` as given.
+    pub smooth_scenes: Option<SmoothScenes>,
 }
 
 impl Default for MapConfig {
@@ -297,6 +370,7 @@ impl Default for MapConfig {
             tolerance: 1e-2,
             precondition: true,
             preconditioner_floor: 1e-3,
+            smooth_scenes: Some(SmoothScenes::default()),
         }
     }
 }
@@ -324,6 +398,9 @@ pub struct MapReport {
     pub btv_weight: f64,
     /// Tikhonov weight `μ`.
     pub tikhonov_weight: f64,
+    /// Share `w` in [0, 1] of [`SmoothScenes::smoothness`] added to `c_μ` (0 without
+    /// [`MapConfig::smooth_scenes`] or with fixed weights).
+    pub gaussian_share: f64,
     /// Charbonnier `ε` of BTV, grey levels.
     pub edge_epsilon: f64,
     /// Huber threshold `δ`, grey levels (`None` for the quadratic data term).
@@ -351,6 +428,35 @@ impl MapConfig {
             cross_validation: None,
             ..*self
         }
+    }
+
+    /// This configuration with the smooth-scene share of the burst folded into `c_μ`
+    /// and [`MapConfig::smooth_scenes`] off: how a reconstruction of part of the burst
+    /// (the cross-validation window) keeps the whole burst's prior. `pilot` is the
+    /// bicubic interpolation of the reference at `scale`, `frames` those with data.
+    pub(crate) fn with_scene_smoothness(
+        &self,
+        frames: &[&Image],
+        pilot: ArrayView2<'_, f32>,
+        scale: f64,
+    ) -> Result<MapConfig> {
+        let (Weights::Auto { btv, smoothness }, Some(g)) = (self.weights, self.smooth_scenes) else {
+            return Ok(*self);
+        };
+        let sigma = match self.noise {
+            NoiseLevel::Known(s) => s,
+            NoiseLevel::Estimate(cfg) => estimate_noise(frames, &cfg)?.sigma,
+        }
+        .max(self.min_sigma);
+        let share = gaussian_share(pilot, scale, sigma, &g)?;
+        Ok(MapConfig {
+            weights: Weights::Auto {
+                btv,
+                smoothness: smoothness + g.smoothness * share,
+            },
+            smooth_scenes: None,
+            ..*self
+        })
     }
 
     pub(crate) fn check(&self) -> Result<()> {
@@ -397,6 +503,21 @@ impl MapConfig {
             && !(s.is_finite() && s >= 0.0)
         {
             return bad("noise sigma", s, "must be finite and >= 0");
+        }
+        if let Some(g) = &self.smooth_scenes {
+            if !(g.kurtosis.is_finite() && g.kurtosis > 0.0) {
+                return bad("smooth-scene kurtosis", g.kurtosis, "must be finite and > 0");
+            }
+            if !(g.light_tails.is_finite() && g.light_tails > 0.0) {
+                return bad(
+                    "smooth-scene light tails",
+                    g.light_tails,
+                    "must be finite and > 0",
+                );
+            }
+            if !(g.smoothness.is_finite() && g.smoothness >= 0.0) {
+                return bad("smooth-scene smoothness", g.smoothness, "must be finite and >= 0");
+            }
         }
         if let Some(cv) = &self.cross_validation {
             if !auto {
@@ -463,7 +584,18 @@ pub fn map(system: &System<'_>, x0: ArrayView2<'_, f32>, config: &MapConfig) -> 
     config.check()?;
     check_x0(system, x0)?;
     let sigma = noise_sigma(system, &config.noise)?.max(config.min_sigma);
-    let (weights, cv) = match (config.weights, &config.cross_validation) {
+    let share = match (config.weights, &config.smooth_scenes) {
+        (Weights::Auto { .. }, Some(g)) => gaussian_share(x0, system.operator.scale(), sigma, g)?,
+        _ => 0.0,
+    };
+    let weights = match (config.weights, &config.smooth_scenes) {
+        (Weights::Auto { btv, smoothness }, Some(g)) => Weights::Auto {
+            btv,
+            smoothness: smoothness + g.smoothness * share,
+        },
+        (w, _) => w,
+    };
+    let (weights, cv) = match (weights, &config.cross_validation) {
         (Weights::Auto { btv, smoothness }, Some(cv)) => {
             let (c, report) = cross_validate(system, x0, sigma, btv, smoothness, cv, config)?;
             (Weights::Auto { btv: c, smoothness }, report)
@@ -473,8 +605,46 @@ pub fn map(system: &System<'_>, x0: ArrayView2<'_, f32>, config: &MapConfig) -> 
     let (x, mut report, _) = solve(system, x0, Start::Cold, sigma, weights, config)?;
     if let Some(m) = report.map.as_mut() {
         m.cross_validation = cv;
+        m.gaussian_share = share;
     }
     Ok((x, report))
+}
+
+/// Seed of the white-noise field whose interpolation stands for the pilot's noise in
+/// [`gaussian_share`] (any fixed value: its statistics are means over the whole grid).
+const PILOT_NOISE_SEED: u64 = 0x5eed;
+
+/// Smallest share of the pilot's difference variance that must be the scene's for
+/// [`gaussian_share`] to measure its kurtosis.
+const MIN_SCENE_VARIANCE_SHARE: f64 = 0.1;
+
+/// The share `w = clamp(1 - κ / κ₀, 0, 1)` of [`SmoothScenes::smoothness`] (module
+/// docs, "Scenes without edges"): `κ` is the excess kurtosis of the nearest
+/// differences of `pilot` (the bicubic interpolation of one frame at `scale`) less
+/// those of its noise, white of `sigma` before the interpolation.
+fn gaussian_share(pilot: ArrayView2<'_, f32>, scale: f64, sigma: f64, config: &SmoothScenes) -> Result<f64> {
+    let (h, w) = pilot.dim();
+    let lr = (
+        ((h as f64 / scale).round() as usize).max(2),
+        ((w as f64 / scale).round() as usize).max(2),
+    );
+    let white = add_gaussian_noise(Array2::<f32>::zeros(lr).view(), sigma, PILOT_NOISE_SEED)?;
+    let noise = bicubic(white.view(), scale)?;
+    let (q, f) = difference_moments(pilot);
+    let (q_noise, f_noise) = difference_moments(noise.view());
+    let q_scene = q - q_noise;
+    if q_scene.is_nan() || q_scene <= MIN_SCENE_VARIANCE_SHARE * q {
+        return Ok(0.0);
+    }
+    // fourth cumulants of zero-mean differences, k4 = m4 - 3 m2²
+    let k4 = (f - 3.0 * q * q) - (f_noise - 3.0 * q_noise * q_noise);
+    let kurtosis = k4 / (q_scene * q_scene);
+    let share = if kurtosis >= 0.0 {
+        1.0 - kurtosis / config.kurtosis
+    } else {
+        1.0 + kurtosis / config.light_tails
+    };
+    Ok(share.clamp(0.0, 1.0))
 }
 
 /// Where [`solve`] starts.
@@ -577,6 +747,7 @@ fn solve(
         cross_validation: None,
         btv_weight: lambda,
         tikhonov_weight: mu,
+        gaussian_share: 0.0,
         edge_epsilon: btv.epsilon,
         huber_delta,
     });

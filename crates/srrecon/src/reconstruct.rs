@@ -709,6 +709,13 @@ fn windowed_cross_validation(
         prior: Some(&prior),
         blur_sigma: fields.as_deref(),
     };
+    // the window keeps the whole burst's smoothness prior, so that c_λ is chosen for it
+    let used: Vec<&Image> = (0..frames.len())
+        .filter(|&k| reports[k].weight > 0.0)
+        .map(|k| &frames[k])
+        .collect();
+    let pilot = bicubic(frames[reference].view(), scale)?;
+    let window_map = m.with_scene_smoothness(&used, pilot.view(), scale)?;
     let window_config = ReconstructionConfig {
         blur_field: None,
         solver: Solver::Map(MapConfig {
@@ -716,7 +723,7 @@ fn windowed_cross_validation(
                 max_pixels: None,
                 ..cv
             }),
-            ..*m
+            ..window_map
         }),
         ..*config
     };

@@ -270,6 +270,34 @@ pub fn btv_curvature(x: ArrayView2<'_, f32>, v: ArrayView2<'_, f32>, cfg: &BtvCo
         .sum()
 }
 
+/// `(mean d², mean d⁴)` over the forward differences `d` of `x` along both axes
+/// (zeros for an image without differences).
+pub(crate) fn difference_moments(x: ArrayView2<'_, f32>) -> (f64, f64) {
+    let (h, w) = x.dim();
+    let (q, f, n) = (0..h)
+        .into_par_iter()
+        .map(|y| {
+            let mut acc = (0.0f64, 0.0f64, 0.0f64);
+            let mut add = |d: f64| {
+                acc.0 += d * d;
+                acc.1 += d * d * d * d;
+                acc.2 += 1.0;
+            };
+            for i in 0..w {
+                let v = x[[y, i]];
+                if i + 1 < w {
+                    add((x[[y, i + 1]] - v) as f64);
+                }
+                if y + 1 < h {
+                    add((x[[y + 1, i]] - v) as f64);
+                }
+            }
+            acc
+        })
+        .reduce(|| (0.0, 0.0, 0.0), |a, b| (a.0 + b.0, a.1 + b.1, a.2 + b.2));
+    if n > 0.0 { (q / n, f / n) } else { (0.0, 0.0) }
+}
+
 /// `||Γ x||²`: squared forward differences along both axes.
 pub fn tikhonov_energy(x: ArrayView2<'_, f32>) -> f64 {
     let (h, w) = x.dim();

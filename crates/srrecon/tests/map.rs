@@ -11,7 +11,7 @@ use imaging::resample::Psf;
 use imaging::scenes::{Scene, render};
 use ndarray::Array2;
 use srrecon::baseline::bicubic;
-use srrecon::map::{CrossValidation, DataTerm, MapConfig, NoiseLevel, Weights, map};
+use srrecon::map::{CrossValidation, DataTerm, MapConfig, NoiseLevel, SmoothScenes, Weights, map};
 use srrecon::noise::{NoiseConfig, estimate_noise};
 use srrecon::operator::{Operator, OperatorConfig};
 use srrecon::robust::RobustConfig;
@@ -134,6 +134,39 @@ fn recommended_beats_bicubic_and_the_unregularised_l1() {
     }
 }
 
+#[test]
+fn scenes_without_edges_get_the_gaussian_smoothness_prior() {
+    // fractal texture: near-Gaussian differences, where BTV alone left the result
+    // near bicubic; a scene of strokes: heavy tails, left alone
+    for (scene_kind, seed) in [(Scene::Texture, 6), (Scene::Text, 5)] {
+        let b = burst(scene_kind, 1.0, seed);
+        let bic = rmse_inner(&bicubic(b.frames[0].view(), SCALE).unwrap(), &b.truth, MARGIN);
+        let run = |smooth_scenes| {
+            let solver = Solver::Map(MapConfig {
+                smooth_scenes,
+                ..Default::default()
+            });
+            let r = reconstruct(&b.frames, &b.transforms, 0, &config(solver)).unwrap();
+            (rmse_inner(&r.image, &b.truth, MARGIN), r.solve.map.unwrap())
+        };
+        let (plain, plain_report) = run(None);
+        let (adaptive, report) = run(Some(SmoothScenes::default()));
+        eprintln!(
+            "{scene_kind:?}: bicubic {bic:.3}  without {plain:.3}  with {adaptive:.3} (share {:.3}, mu {:.5} vs {:.5})",
+            report.gaussian_share, report.tikhonov_weight, plain_report.tikhonov_weight
+        );
+        assert_eq!(plain_report.gaussian_share, 0.0);
+        if scene_kind == Scene::Texture {
+            assert!(report.gaussian_share > 0.3, "{report:?}");
+            assert!(report.tikhonov_weight > 10.0 * plain_report.tikhonov_weight);
+            assert!(adaptive < 0.9 * plain, "{adaptive} vs {plain}");
+        } else {
+            assert_eq!(report.gaussian_share, 0.0, "{report:?}");
+            assert_eq!(adaptive, plain);
+        }
+    }
+}
+
 /// A burst simulated by the operator itself (no model error) from a smooth scene.
 fn exact_burst(sigma: f64) -> (Image, Vec<Image>, Vec<Transform>, Operator) {
     let lr = (40, 44);
@@ -246,7 +279,12 @@ fn known_blur_fields_remove_the_model_error_of_a_single_psf() {
             psf: Psf::Gaussian { sigma: 1.5 },
             ..Default::default()
         },
-        solver: Solver::recommended(),
+        // the BTV prior alone: the smooth-scene share (this scene of sinusoids has
+        // near-Gaussian differences) smooths both alike and hides part of the gap
+        solver: Solver::Map(MapConfig {
+            smooth_scenes: None,
+            ..Default::default()
+        }),
         ..Default::default()
     };
     let with_field = ReconstructionConfig {
@@ -293,6 +331,20 @@ fn bad_parameters_and_input_return_typed_errors() {
     let bad = [
         MapConfig {
             iterations: 0,
+            ..Default::default()
+        },
+        MapConfig {
+            smooth_scenes: Some(SmoothScenes {
+                kurtosis: 0.0,
+                ..Default::default()
+            }),
+            ..Default::default()
+        },
+        MapConfig {
+            smooth_scenes: Some(SmoothScenes {
+                smoothness: f64::NAN,
+                ..Default::default()
+            }),
             ..Default::default()
         },
         MapConfig {
