@@ -50,7 +50,7 @@
 //! fit reads its softness as lens blur. When the blur is known, give it. (The table
 //! predates the smooth-scene prior of [`crate::map::SmoothScenes`], which changes
 //! only the procedural column, through its `texture` bursts: the `blind_psf` example
-//! now gives 0.730 at 0.7 (4 above bicubic), 0.932 with σ 1, 0.619 with the true PSF;
+//! now gives 0.733 at 0.7 (4 above bicubic), 0.936 with σ 1, 0.621 with the true PSF;
 //! the photographs and the ch 3.7.3 sets are unchanged.)
 
 use imaging::Image;

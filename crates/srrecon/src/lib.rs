@@ -31,8 +31,9 @@
 //!   chosen automatically by empirical Bayes from the frames' noise level
 //!   ([`noise::estimate_noise`]: robust MAD of a second-difference high-pass) and the
 //!   initial estimate's difference statistics (the smoothness prior gains weight on
-//!   scenes whose differences are near Gaussian, fractal texture, measured by their
-//!   kurtosis: [`map::SmoothScenes`]), solved to convergence by nonlinear CG
+//!   smooth scenes whose differences are near Gaussian, fractal texture, measured by
+//!   their kurtosis and correlation: [`map::SmoothScenes`]), solved to convergence by
+//!   nonlinear CG
 //!   with a closed-form majorise-minimise step and a circulant (FFT) preconditioner,
 //!   typically in 10–20 iterations. On the ch 3.7.3 data sets (noise σ 1–6) it lowers
 //!   `eps_re` to 0.55–0.71x bicubic on set 1, 0.64–0.74x on set 2 (0.57–0.70x given the

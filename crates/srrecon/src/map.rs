@@ -70,8 +70,15 @@
 //! `texture`). With [`MapConfig::smooth_scenes`] set, the smoothness constant becomes
 //!
 //! ```text
-//! c_μ' = c_μ + c_G w,      w = clamp(1 - κ / κ₀, 0, 1) for κ >= 0,  clamp(1 + κ / κ₋, 0, 1) below
+//! c_μ' = c_μ + c_G w,      w = w_κ w_ρ,
+//! w_κ = clamp(1 - κ / κ₀, 0, 1) for κ >= 0,  clamp(1 + κ / κ₋, 0, 1) below,
+//! w_ρ = clamp((ρ₁ - ρ_lo) / (ρ_hi - ρ_lo), 0, 1)
 //! ```
+//!
+//! with `ρ₁` the correlation of neighbouring first differences of the LR frames
+//! (noise removed; [`SmoothScenes::correlation`]): near-Gaussian differences with
+//! smooth shading (ρ₁ near 1) suit the smoothness term, near-Gaussian differences of
+//! detail at every scale (fur, grass; ρ₁ near 0) do not.
 //!
 //! (`κ₀` = [`SmoothScenes::kurtosis`], `κ₋` = [`SmoothScenes::light_tails`]: bounded
 //! differences, `κ < 0`, are periodic or binary structure such as a blurred
@@ -83,8 +90,13 @@
 //! bicubic: `texture` 0.732 -> 0.568, `sinusoids` (`κ` 0.13–0.22) 0.750 -> 0.357, the
 //! 30 others unchanged at 0.548 (`w` = 0 on each, the checkerboard's `κ` -0.5 to -0.9
 //! included); `κ₀` 1 / 2 / 3 gave 0.582 / 0.566 / 0.566 on `texture` but 3 moved the
-//! others to 0.596. The ch 3.7.3 sets (`buildings`, `κ` 4–5) and the photograph bursts
-//! of `xtask/studies/psf_photos.py` (`κ` 20–60) are unchanged.
+//! others to 0.596. `ρ₁` is 0.66–0.79 on `texture` and `sinusoids` (`w_ρ` = 1), 0.3–0.6
+//! on the others. The ch 3.7.3 sets (`buildings`, `κ` 4–5) and the photograph bursts
+//! of `xtask/studies/psf_photos.py` (`κ` 20–60) are unchanged; of 100 bursts of
+//! 128-pixel crops of those photographs (`xtask/studies/smooth_scenes_photos.py`),
+//! `w_κ` > 0 on two (the mandrill's fur, `κ`
+//! 1.0, where the share made the result worse: 0.762 -> 0.851x bicubic) and `w` = 0
+//! on all once `w_ρ` is applied (the fur's `ρ₁` is 0.14–0.16).
 //!
 //! # Cross-validated weight (optional)
 //!
@@ -156,7 +168,8 @@ use crate::error::{Error, Result};
 use crate::least_squares::{SolveReport, check_x0};
 use crate::noise::{NoiseConfig, estimate_noise};
 use crate::regularize::{
-    BtvConfig, btv_mean_abs_difference, btv_mean_curvature, difference_moments, tikhonov_energy,
+    BtvConfig, btv_mean_abs_difference, btv_mean_curvature, difference_moments, second_difference_variance,
+    tikhonov_energy,
 };
 use crate::spectral::{Preconditioner, SpectralModel};
 use crate::system::System;
@@ -250,6 +263,13 @@ pub struct SmoothScenes {
     /// bicubic -> 0.57–0.70x. Default 0.25 (about the spread of `κ` estimated on
     /// Gaussian texture).
     pub light_tails: f64,
+    /// `(ρ_lo, ρ_hi)`, -1 < lo < hi < 1: the correlation of neighbouring LR differences
+    /// (noise removed) over which the share ramps from nothing to full. Near-Gaussian
+    /// differences come with smooth shading (fractal texture, waves: ρ 0.66–0.79) or
+    /// with detail at every scale (fur, grass: a crop of the mandrill's fur, ρ
+    /// 0.14–0.16, κ 1.0), which the smoothness term would blur away (that crop came out
+    /// 0.851x bicubic with the share against 0.762x without). Default (0.4, 0.6).
+    pub correlation: (f64, f64),
     /// `c_G` (>= 0): added to `c_μ` for Gaussian differences (`κ` = 0), in proportion
     /// below `κ₀`. Default 0.2: on the `texture` bursts 0.1 and 0.3 gave 0.586 and
     /// 0.569 against 0.568 (module docs).
@@ -261,6 +281,7 @@ impl Default for SmoothScenes {
         Self {
             kurtosis: 1.5,
             light_tails: 0.25,
+            correlation: (0.4, 0.6),
             smoothness: 0.2,
         }
     }
@@ -448,7 +469,7 @@ impl MapConfig {
             NoiseLevel::Estimate(cfg) => estimate_noise(frames, &cfg)?.sigma,
         }
         .max(self.min_sigma);
-        let share = gaussian_share(pilot, scale, sigma, &g)?;
+        let share = gaussian_share(pilot, frames, scale, sigma, &g)?;
         Ok(MapConfig {
             weights: Weights::Auto {
                 btv,
@@ -515,6 +536,14 @@ impl MapConfig {
                     "must be finite and > 0",
                 );
             }
+            let (lo, hi) = g.correlation;
+            if !(lo.is_finite() && hi.is_finite() && lo > -1.0 && lo < hi && hi < 1.0) {
+                return bad(
+                    "smooth-scene correlation range",
+                    lo,
+                    "must satisfy -1 < lo < hi < 1",
+                );
+            }
             if !(g.smoothness.is_finite() && g.smoothness >= 0.0) {
                 return bad("smooth-scene smoothness", g.smoothness, "must be finite and >= 0");
             }
@@ -561,20 +590,22 @@ impl MapConfig {
     }
 }
 
+/// The frames that carry weight in `system`.
+fn used_frames<'a>(system: &'a System<'_>) -> Vec<&'a Image> {
+    system
+        .frames
+        .iter()
+        .zip(system.weights)
+        .filter(|(_, w)| w.iter().any(|&v| v > 0.0))
+        .map(|(f, _)| f)
+        .collect()
+}
+
 /// The noise level of the frames that carry weight in `system`.
 fn noise_sigma(system: &System<'_>, level: &NoiseLevel) -> Result<f64> {
     match level {
         NoiseLevel::Known(s) => Ok(*s),
-        NoiseLevel::Estimate(cfg) => {
-            let used: Vec<&Image> = system
-                .frames
-                .iter()
-                .zip(system.weights)
-                .filter(|(_, w)| w.iter().any(|&v| v > 0.0))
-                .map(|(f, _)| f)
-                .collect();
-            Ok(estimate_noise(&used, cfg)?.sigma)
-        }
+        NoiseLevel::Estimate(cfg) => Ok(estimate_noise(&used_frames(system), cfg)?.sigma),
     }
 }
 
@@ -585,7 +616,9 @@ pub fn map(system: &System<'_>, x0: ArrayView2<'_, f32>, config: &MapConfig) -> 
     check_x0(system, x0)?;
     let sigma = noise_sigma(system, &config.noise)?.max(config.min_sigma);
     let share = match (config.weights, &config.smooth_scenes) {
-        (Weights::Auto { .. }, Some(g)) => gaussian_share(x0, system.operator.scale(), sigma, g)?,
+        (Weights::Auto { .. }, Some(g)) => {
+            gaussian_share(x0, &used_frames(system), system.operator.scale(), sigma, g)?
+        }
         _ => 0.0,
     };
     let weights = match (config.weights, &config.smooth_scenes) {
@@ -618,11 +651,17 @@ const PILOT_NOISE_SEED: u64 = 0x5eed;
 /// [`gaussian_share`] to measure its kurtosis.
 const MIN_SCENE_VARIANCE_SHARE: f64 = 0.1;
 
-/// The share `w = clamp(1 - κ / κ₀, 0, 1)` of [`SmoothScenes::smoothness`] (module
-/// docs, "Scenes without edges"): `κ` is the excess kurtosis of the nearest
-/// differences of `pilot` (the bicubic interpolation of one frame at `scale`) less
-/// those of its noise, white of `sigma` before the interpolation.
-fn gaussian_share(pilot: ArrayView2<'_, f32>, scale: f64, sigma: f64, config: &SmoothScenes) -> Result<f64> {
+/// The share `w = w_κ w_ρ` of [`SmoothScenes::smoothness`] (module docs, "Scenes
+/// without edges"): `κ` is the excess kurtosis of the nearest differences of `pilot`
+/// (the bicubic interpolation of one frame at `scale`) less those of its noise, white
+/// of `sigma` before the interpolation; `ρ₁` that of `frames`, the LR frames.
+fn gaussian_share(
+    pilot: ArrayView2<'_, f32>,
+    frames: &[&Image],
+    scale: f64,
+    sigma: f64,
+    config: &SmoothScenes,
+) -> Result<f64> {
     let (h, w) = pilot.dim();
     let lr = (
         ((h as f64 / scale).round() as usize).max(2),
@@ -644,7 +683,32 @@ fn gaussian_share(pilot: ArrayView2<'_, f32>, scale: f64, sigma: f64, config: &S
     } else {
         1.0 + kurtosis / config.light_tails
     };
-    Ok(share.clamp(0.0, 1.0))
+    // smooth at the sampling scale: neighbouring LR differences correlated
+    let Some(rho) = difference_correlation(frames, sigma) else {
+        return Ok(0.0);
+    };
+    let (lo, hi) = config.correlation;
+    let smooth = ((rho - lo) / (hi - lo)).clamp(0.0, 1.0);
+    Ok(share.clamp(0.0, 1.0) * smooth)
+}
+
+/// The correlation `ρ₁ = 1 - E[(Δ²y)²] / (2 E[(Δy)²])` of neighbouring first
+/// differences along both axes, pooled over `frames`, with white noise of `sigma`
+/// removed (it adds `2σ²` to `E[(Δy)²]` and `6σ²` to `E[(Δ²y)²]`); `None` when the
+/// noise leaves no scene variance.
+fn difference_correlation(frames: &[&Image], sigma: f64) -> Option<f64> {
+    if frames.is_empty() {
+        return None;
+    }
+    let (mut first, mut second) = (0.0, 0.0);
+    for f in frames {
+        first += difference_moments(f.view()).0;
+        second += second_difference_variance(f.view());
+    }
+    let k = frames.len() as f64;
+    let noise = sigma * sigma;
+    let (first, second) = (first / k - 2.0 * noise, second / k - 6.0 * noise);
+    (first > 0.0).then(|| 1.0 - second.max(0.0) / (2.0 * first))
 }
 
 /// Where [`solve`] starts.

@@ -298,6 +298,28 @@ pub(crate) fn difference_moments(x: ArrayView2<'_, f32>) -> (f64, f64) {
     if n > 0.0 { (q / n, f / n) } else { (0.0, 0.0) }
 }
 
+/// Mean squared second difference `x_{i+2} - 2 x_{i+1} + x_i` along both axes (0 for
+/// an image without them).
+pub(crate) fn second_difference_variance(x: ArrayView2<'_, f32>) -> f64 {
+    let (h, w) = x.dim();
+    let (mut q, mut n) = (0.0f64, 0.0f64);
+    for y in 0..h {
+        for i in 0..w {
+            if i + 2 < w {
+                let d = (x[[y, i + 2]] - 2.0 * x[[y, i + 1]] + x[[y, i]]) as f64;
+                q += d * d;
+                n += 1.0;
+            }
+            if y + 2 < h {
+                let d = (x[[y + 2, i]] - 2.0 * x[[y + 1, i]] + x[[y, i]]) as f64;
+                q += d * d;
+                n += 1.0;
+            }
+        }
+    }
+    if n > 0.0 { q / n } else { 0.0 }
+}
+
 /// `||Γ x||²`: squared forward differences along both axes.
 pub fn tikhonov_energy(x: ArrayView2<'_, f32>) -> f64 {
     let (h, w) = x.dim();

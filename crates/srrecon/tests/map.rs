@@ -165,6 +165,39 @@ fn scenes_without_edges_get_the_gaussian_smoothness_prior() {
             assert_eq!(adaptive, plain);
         }
     }
+    // rough Gaussian texture (white at the HR scale): near-Gaussian differences, but
+    // detail at every scale, so the smoothness term is not raised
+    let mut rng = Rng::new(4);
+    let rough = Array2::from_shape_fn((144, 144), |_| (128.0 + 30.0 * rng.gauss()) as f32);
+    let sim = ForwardModel {
+        frames: 8,
+        scale: SCALE,
+        psf: Psf::Gaussian { sigma: PSF_SIGMA },
+        noise_sigma: 1.0,
+        seed: 60,
+        ..Default::default()
+    }
+    .simulate(rough.view())
+    .unwrap();
+    let transforms: Vec<Transform> = sim.truth.iter().map(|t| t.transform).collect();
+    let r = reconstruct(&sim.frames, &transforms, 0, &config(Solver::recommended())).unwrap();
+    let m = r.solve.map.unwrap();
+    // the differences' kurtosis alone would raise it: only the correlation stops it
+    let kurtosis_only = Solver::Map(MapConfig {
+        smooth_scenes: Some(SmoothScenes {
+            correlation: (-0.99, -0.98),
+            ..Default::default()
+        }),
+        ..Default::default()
+    });
+    let k = reconstruct(&sim.frames, &transforms, 0, &config(kurtosis_only)).unwrap();
+    let mk = k.solve.map.unwrap();
+    eprintln!(
+        "rough texture: share {:.3} (kurtosis alone {:.3})",
+        m.gaussian_share, mk.gaussian_share
+    );
+    assert_eq!(m.gaussian_share, 0.0, "{m:?}");
+    assert!(mk.gaussian_share > 0.5, "{mk:?}");
 }
 
 /// A burst simulated by the operator itself (no model error) from a smooth scene.
@@ -343,6 +376,13 @@ fn bad_parameters_and_input_return_typed_errors() {
         MapConfig {
             smooth_scenes: Some(SmoothScenes {
                 smoothness: f64::NAN,
+                ..Default::default()
+            }),
+            ..Default::default()
+        },
+        MapConfig {
+            smooth_scenes: Some(SmoothScenes {
+                correlation: (0.6, 0.4),
                 ..Default::default()
             }),
             ..Default::default()
