@@ -121,8 +121,8 @@
 //! (`examples/cross_validation.rs`, 24 bursts of about 240 x 240 HR pixels) it lowers
 //! the geometric-mean error relative to bicubic from 0.614 to 0.598 (0.604 choosing on
 //! a 128 x 128 window), at about 10 times the time of one solve on small bursts
-//! (`cargo bench -p srrecon`, with illumination compensation: 1.2 s instead of 0.13 s
-//! for 8 frames of 128 x 96 at x2.2; 7.2 s instead of 2.9 s for 8 frames of 512 x 512
+//! (`cargo bench -p srrecon`, with illumination compensation: 1.4 s instead of 0.13 s
+//! for 8 frames of 128 x 96 at x2.2; 8.0 s instead of 3.1 s for 8 frames of 512 x 512
 //! at x2, with the window).
 //! From the second trial on, each fold starts from its estimate at the previous trial
 //! and stops at the same gradient as its first, cold solve (a third less time than
