@@ -120,6 +120,7 @@ pub mod reconstruct;
 pub mod regularize;
 pub mod robust;
 pub mod single;
+pub mod smooth_scenes;
 mod spectral;
 pub mod system;
 mod window;
