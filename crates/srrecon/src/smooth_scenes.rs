@@ -11,9 +11,9 @@
 //! sums add, and the noise's are measured on the bicubic interpolation of a white-noise
 //! field of `σ̂` (at non-integer scales its variance varies with the sampling phase, so
 //! its `k₄` is not zero). Gaussian differences have `κ = 0`, Laplacian ones 3; scenes of
-//! edges, and every photograph measured, far more (the bicubic pilot lowers it: about
-//! 2.5–8 on the `mixed`, `text`, `foliage` scenes, 20–60 on photographs; 0.4–0.9 on
-//! `texture`). With [`crate::map::MapConfig::smooth_scenes`] set, the smoothness
+//! edges more (the bicubic pilot lowers it: about 2.5–8 on the `mixed`, `text`,
+//! `foliage` scenes; 0.4–0.9 on `texture`; on photographs 55 for a whole 1600 x 1200
+//! one, 2.2–23 on 128-pixel crops, and 1.0 on a crop of the mandrill's fur). With [`crate::map::MapConfig::smooth_scenes`] set, the smoothness
 //! constant becomes
 //!
 //! ```text
@@ -38,12 +38,12 @@
 //! 30 others unchanged at 0.548 (`w` = 0 on each, the checkerboard's `κ` -0.5 to -0.9
 //! included); `κ₀` 1 / 2 / 3 gave 0.582 / 0.566 / 0.566 on `texture` but 3 moved the
 //! others to 0.596. `ρ₁` is 0.66–0.79 on `texture` and `sinusoids` (`w_ρ` = 1), 0.3–0.6
-//! on the others. The ch 3.7.3 sets (`buildings`, `κ` 4–5) and the photograph bursts
-//! of `xtask/studies/psf_photos.py` (`κ` 20–60) are unchanged; of 100 bursts of
-//! 128-pixel crops of those photographs (`xtask/studies/smooth_scenes_photos.py`),
-//! `w_κ` > 0 on two (the mandrill's fur, `κ`
-//! 1.0, where the share made the result worse: 0.762 -> 0.851x bicubic) and `w` = 0
-//! on all once `w_ρ` is applied (the fur's `ρ₁` is 0.14–0.16).
+//! on the others. The ch 3.7.3 sets (`buildings`, `κ` 4–5) and the 120 photograph
+//! bursts of `xtask/studies/psf_photos.py` are unchanged (`w` = 0 on each); of 100
+//! bursts of 128-pixel crops of those photographs
+//! (`xtask/studies/smooth_scenes_photos.py`), `w_κ` > 0 on two (the mandrill's fur,
+//! `κ` 1.0, where the share made the result worse: 0.762 -> 0.851x bicubic) and
+//! `w` = 0 on all once `w_ρ` is applied (the fur's `ρ₁` is 0.14–0.16).
 
 use imaging::Image;
 use imaging::noise::add_gaussian_noise;
