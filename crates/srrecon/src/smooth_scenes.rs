@@ -159,3 +159,65 @@ fn difference_correlation(frames: &[&Image], sigma: f64) -> Option<f64> {
     let (first, second) = (first / k - 2.0 * noise, second / k - 6.0 * noise);
     (first > 0.0).then(|| 1.0 - second.max(0.0) / (2.0 * first))
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A horizontal sinusoid of angular frequency `omega` (rad/px) plus white noise.
+    fn wave(dim: (usize, usize), omega: f32, sigma: f64, seed: u64) -> Image {
+        let clean = Array2::from_shape_fn(dim, |(_, x)| 100.0 + 50.0 * (omega * x as f32).sin());
+        add_gaussian_noise(clean.view(), sigma, seed).unwrap()
+    }
+
+    #[test]
+    fn difference_correlation_of_a_sinusoid_is_cos_omega_with_the_noise_removed() {
+        // Δ of sin(ωx) is a sinusoid of the same frequency: neighbouring ones
+        // correlate by cos ω, whatever the noise once it is removed
+        for (omega, sigma) in [(0.3f32, 0.0), (0.3, 3.0), (1.2, 2.0)] {
+            let frames: Vec<Image> = (0..4).map(|k| wave((64, 96), omega, sigma, k)).collect();
+            let refs: Vec<&Image> = frames.iter().collect();
+            let rho = difference_correlation(&refs, sigma).unwrap();
+            let want = (omega as f64).cos();
+            assert!(
+                (rho - want).abs() < 0.03,
+                "omega {omega} sigma {sigma}: {rho} vs {want}"
+            );
+        }
+    }
+
+    #[test]
+    fn difference_correlation_of_white_noise_is_minus_one_half() {
+        // E[(Δ²n)²] = 6σ², E[(Δn)²] = 2σ²: ρ = 1 - 6 / 4
+        let zero = Array2::<f32>::zeros((80, 80));
+        let frames: Vec<Image> = (0..3)
+            .map(|k| add_gaussian_noise(zero.view(), 5.0, k).unwrap())
+            .collect();
+        let refs: Vec<&Image> = frames.iter().collect();
+        let rho = difference_correlation(&refs, 0.0).unwrap();
+        assert!((rho + 0.5).abs() < 0.03, "{rho}");
+        // told the noise, nothing of the scene is left to measure
+        assert!(difference_correlation(&refs, 5.5).is_none());
+        assert!(difference_correlation(&[], 1.0).is_none());
+    }
+
+    #[test]
+    fn noise_alone_gets_no_share_and_a_smooth_wave_the_full_one() {
+        let zero = Array2::<f32>::zeros((48, 48));
+        let frames: Vec<Image> = (0..4)
+            .map(|k| add_gaussian_noise(zero.view(), 4.0, k).unwrap())
+            .collect();
+        let refs: Vec<&Image> = frames.iter().collect();
+        let pilot = bicubic(frames[0].view(), 2.0).unwrap();
+        let share = gaussian_share(pilot.view(), &refs, 2.0, 4.0, &SmoothScenes::default()).unwrap();
+        assert_eq!(share, 0.0);
+        // a wave along x: the x differences are arcsine-distributed (m4 / m2² = 1.5),
+        // the y differences zero, which pools to κ = 2 · 1.5 - 3 = 0; smooth, ρ = cos 0.3:
+        // the full share
+        let frames: Vec<Image> = (0..4).map(|k| wave((48, 48), 0.3, 1.0, k)).collect();
+        let refs: Vec<&Image> = frames.iter().collect();
+        let pilot = bicubic(frames[0].view(), 2.0).unwrap();
+        let share = gaussian_share(pilot.view(), &refs, 2.0, 1.0, &SmoothScenes::default()).unwrap();
+        assert!(share > 0.9, "{share}");
+    }
+}
