@@ -288,9 +288,10 @@ pub struct MapConfig {
     /// Floor of the preconditioner's symbol, as a fraction of the data curvature
     /// `a`. Default 1e-3.
     pub preconditioner_floor: f64,
-    /// Raise `c_μ` of [`Weights::Auto`] on scenes whose differences are near Gaussian
-    /// (module docs, "Scenes without edges"), measured on `x0`, which is taken to be
-    /// the bicubic interpolation of one frame (as [`crate::reconstruct()`] makes it).
+    /// Raise `c_μ` of [`Weights::Auto`] on smooth scenes whose differences are near
+    /// Gaussian ([`crate::smooth_scenes`]), measured on the frames and on `x0`, which is
+    /// taken to be the bicubic interpolation of one frame (as [`crate::reconstruct()`]
+    /// makes it).
     /// Default `Some(SmoothScenes::default())`; `None`: `c_μ` as given.
     pub smooth_scenes: Option<SmoothScenes>,
 }
@@ -380,20 +381,13 @@ impl MapConfig {
         pilot: ArrayView2<'_, f32>,
         scale: f64,
     ) -> Result<MapConfig> {
-        let (Weights::Auto { btv, smoothness }, Some(g)) = (self.weights, self.smooth_scenes) else {
+        if self.smooth_scenes.is_none() || !matches!(self.weights, Weights::Auto { .. }) {
             return Ok(*self);
-        };
-        let sigma = match self.noise {
-            NoiseLevel::Known(s) => s,
-            NoiseLevel::Estimate(cfg) => estimate_noise(frames, &cfg)?.sigma,
         }
-        .max(self.min_sigma);
-        let share = gaussian_share(pilot, frames, scale, sigma, &g)?;
+        let sigma = noise_level(frames, &self.noise)?.max(self.min_sigma);
+        let (weights, _) = scene_weights(self, pilot, frames, scale, sigma)?;
         Ok(MapConfig {
-            weights: Weights::Auto {
-                btv,
-                smoothness: smoothness + g.smoothness * share,
-            },
+            weights,
             smooth_scenes: None,
             ..*self
         })
@@ -520,11 +514,31 @@ fn used_frames<'a>(system: &'a System<'_>) -> Vec<&'a Image> {
         .collect()
 }
 
-/// The noise level of the frames that carry weight in `system`.
-fn noise_sigma(system: &System<'_>, level: &NoiseLevel) -> Result<f64> {
+/// The noise level of `frames`, given or estimated.
+fn noise_level(frames: &[&Image], level: &NoiseLevel) -> Result<f64> {
     match level {
         NoiseLevel::Known(s) => Ok(*s),
-        NoiseLevel::Estimate(cfg) => Ok(estimate_noise(&used_frames(system), cfg)?.sigma),
+        NoiseLevel::Estimate(cfg) => Ok(estimate_noise(frames, cfg)?.sigma),
+    }
+}
+
+/// The weights of `config` with the smooth-scene share `w` of `pilot` and `frames`
+/// folded into `c_μ`, and `w` (module docs, "Scenes without edges"); the weights as
+/// given and 0 without [`MapConfig::smooth_scenes`] or with fixed weights.
+fn scene_weights(
+    config: &MapConfig,
+    pilot: ArrayView2<'_, f32>,
+    frames: &[&Image],
+    scale: f64,
+    sigma: f64,
+) -> Result<(Weights, f64)> {
+    match (config.weights, &config.smooth_scenes) {
+        (Weights::Auto { btv, smoothness }, Some(g)) => {
+            let share = gaussian_share(pilot, frames, scale, sigma, g)?;
+            let smoothness = smoothness + g.smoothness * share;
+            Ok((Weights::Auto { btv, smoothness }, share))
+        }
+        (weights, _) => Ok((weights, 0.0)),
     }
 }
 
@@ -533,20 +547,9 @@ fn noise_sigma(system: &System<'_>, level: &NoiseLevel) -> Result<f64> {
 pub fn map(system: &System<'_>, x0: ArrayView2<'_, f32>, config: &MapConfig) -> Result<(Image, SolveReport)> {
     config.check()?;
     check_x0(system, x0)?;
-    let sigma = noise_sigma(system, &config.noise)?.max(config.min_sigma);
-    let share = match (config.weights, &config.smooth_scenes) {
-        (Weights::Auto { .. }, Some(g)) => {
-            gaussian_share(x0, &used_frames(system), system.operator.scale(), sigma, g)?
-        }
-        _ => 0.0,
-    };
-    let weights = match (config.weights, &config.smooth_scenes) {
-        (Weights::Auto { btv, smoothness }, Some(g)) => Weights::Auto {
-            btv,
-            smoothness: smoothness + g.smoothness * share,
-        },
-        (w, _) => w,
-    };
+    let used = used_frames(system);
+    let sigma = noise_level(&used, &config.noise)?.max(config.min_sigma);
+    let (weights, share) = scene_weights(config, x0, &used, system.operator.scale(), sigma)?;
     let (weights, cv) = match (weights, &config.cross_validation) {
         (Weights::Auto { btv, smoothness }, Some(cv)) => {
             let (c, report) = cross_validate(system, x0, sigma, btv, smoothness, cv, config)?;

@@ -22,7 +22,7 @@
 
 use imaging::Image;
 use imaging::geometry::Transform;
-use ndarray::Array2;
+use ndarray::{Array2, ArrayView2};
 use rayon::prelude::*;
 
 use crate::baseline::bicubic;
@@ -411,7 +411,8 @@ pub fn reconstruct_with(
             Solver::Map(c) => map(&system, x0.view(), c),
         }
     };
-    let windowed = windowed_cross_validation(frames, transforms, reference, inputs, config, &reports)?;
+    let windowed =
+        windowed_cross_validation(frames, transforms, reference, x0.view(), inputs, config, &reports)?;
     let first = windowed.as_ref().map_or(config.solver, |(s, _)| *s);
     let (mut x, mut report) = solve(&op, &supports, &reports, &first)?;
     let mut passes = 1;
@@ -665,11 +666,14 @@ const WINDOW_MARGIN: usize = 2;
 /// With [`CrossValidation::max_pixels`] below the HR grid's size: chooses `c_λ` by
 /// cross-validation on a centred window of the burst ([`crate::window`]) and returns
 /// the MAP solver with that constant and the window's report. `None` when the whole
-/// burst is to be cross-validated (or the solver does not cross-validate).
+/// burst is to be cross-validated (or the solver does not cross-validate). `pilot` is
+/// the whole burst's initial estimate, the bicubic interpolation of the reference.
+#[allow(clippy::too_many_arguments)]
 fn windowed_cross_validation(
     frames: &[Image],
     transforms: &[Transform],
     reference: usize,
+    pilot: ArrayView2<'_, f32>,
     inputs: &FrameInputs<'_>,
     config: &ReconstructionConfig,
     reports: &[FrameReport],
@@ -714,8 +718,7 @@ fn windowed_cross_validation(
         .filter(|&k| reports[k].weight > 0.0)
         .map(|k| &frames[k])
         .collect();
-    let pilot = bicubic(frames[reference].view(), scale)?;
-    let window_map = m.with_scene_smoothness(&used, pilot.view(), scale)?;
+    let window_map = m.with_scene_smoothness(&used, pilot, scale)?;
     let window_config = ReconstructionConfig {
         blur_field: None,
         solver: Solver::Map(MapConfig {

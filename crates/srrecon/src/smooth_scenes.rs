@@ -13,8 +13,8 @@
 //! its `k₄` is not zero). Gaussian differences have `κ = 0`, Laplacian ones 3; scenes of
 //! edges more (the bicubic pilot lowers it: about 2.5–8 on the `mixed`, `text`,
 //! `foliage` scenes; 0.4–0.9 on `texture`; on photographs 55 for a whole 1600 x 1200
-//! one, 2.2–23 on 128-pixel crops, and 1.0 on a crop of the mandrill's fur). With [`crate::map::MapConfig::smooth_scenes`] set, the smoothness
-//! constant becomes
+//! one, 2.2–23 on 128-pixel crops, and 1.0 on a crop of the mandrill's fur). With
+//! [`crate::map::MapConfig::smooth_scenes`] set, the smoothness constant becomes
 //!
 //! ```text
 //! c_μ' = c_μ + c_G w,      w = w_κ w_ρ,
@@ -31,19 +31,20 @@
 //! with smooth shading (ρ₁ near 1) suit the smoothness term, near-Gaussian differences
 //! of detail at every scale (fur, grass; ρ₁ near 0) do not.
 //!
-//! Measured by `examples/smooth_scenes.rs` on 42 bursts (the
-//! `cross_validation` example's 24, six of `mixed` and `foliage` at x1.5, 12 of
+//! Measured by `examples/smooth_scenes.rs` on 42 bursts (the `cross_validation`
+//! example's 24, six of `mixed` and `foliage` at x1.5, 12 of
 //! `sinusoids` and `checkerboard`; true transforms and PSFs), geometric-mean ratio to
 //! bicubic: `texture` 0.732 -> 0.568, `sinusoids` (`κ` 0.13–0.22) 0.750 -> 0.357, the
 //! 30 others unchanged at 0.548 (`w` = 0 on each, the checkerboard's `κ` -0.5 to -0.9
 //! included); `κ₀` 1 / 2 / 3 gave 0.582 / 0.566 / 0.566 on `texture` but 3 moved the
-//! others to 0.596. `ρ₁` is 0.66–0.79 on `texture` and `sinusoids` (`w_ρ` = 1), 0.3–0.6
-//! on the others. The ch 3.7.3 sets (`buildings`, `κ` 4–5) and the 120 photograph
-//! bursts of `xtask/studies/psf_photos.py` are unchanged (`w` = 0 on each); of 100
-//! bursts of 128-pixel crops of those photographs
-//! (`xtask/studies/smooth_scenes_photos.py`), `w_κ` > 0 on two (the mandrill's fur,
-//! `κ` 1.0, where the share made the result worse: 0.762 -> 0.851x bicubic) and
-//! `w` = 0 on all once `w_ρ` is applied (the fur's `ρ₁` is 0.14–0.16).
+//! others from 0.548 to 0.557 (`smooth_scenes KAPPA0`). `ρ₁` is 0.66–0.79 on
+//! `texture` and `sinusoids` (`w_ρ` = 1), 0.3–0.6 on the others. The ch 3.7.3 sets
+//! (`buildings`, `κ` 4–5) and the 120 photograph bursts of
+//! `xtask/studies/psf_photos.py` are unchanged (`w` = 0 on each); of 100 bursts of
+//! 128-pixel crops of those photographs (`xtask/studies/smooth_scenes_photos.py`),
+//! `w_κ` > 0 on two (the mandrill's fur, `κ` 1.0, where the share made the result
+//! worse: 0.762 -> 0.851x bicubic) and `w` = 0 on all once `w_ρ` is applied (the
+//! fur's `ρ₁` is 0.14–0.16).
 
 use imaging::Image;
 use imaging::noise::add_gaussian_noise;
@@ -53,8 +54,8 @@ use crate::baseline::bicubic;
 use crate::error::Result;
 use crate::regularize::{difference_moments, second_difference_variance};
 
-/// How the smoothness constant `c_μ` of [`crate::map::Weights::Auto`] grows on scenes whose
-/// differences are near Gaussian (module docs).
+/// How the smoothness constant `c_μ` of [`crate::map::Weights::Auto`] grows on smooth
+/// scenes whose differences are near Gaussian (module docs).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct SmoothScenes {
     /// `κ₀` (> 0): excess kurtosis of the scene's nearest differences at and above
@@ -75,9 +76,9 @@ pub struct SmoothScenes {
     /// 0.14–0.16, κ 1.0), which the smoothness term would blur away (that crop came out
     /// 0.851x bicubic with the share against 0.762x without). Default (0.4, 0.6).
     pub correlation: (f64, f64),
-    /// `c_G` (>= 0): added to `c_μ` for Gaussian differences (`κ` = 0), in proportion
-    /// below `κ₀`. Default 0.2: on the `texture` bursts 0.1 and 0.3 gave 0.586 and
-    /// 0.569 against 0.568 (module docs).
+    /// `c_G` (>= 0): added to `c_μ` at the full share (`w` = 1: Gaussian differences
+    /// of a smooth scene), in proportion to `w` below it. Default 0.2: on the `texture`
+    /// bursts 0.1 and 0.3 gave 0.586 and 0.569 against 0.568 (module docs).
     pub smoothness: f64,
 }
 
@@ -101,9 +102,9 @@ const PILOT_NOISE_SEED: u64 = 0x5eed;
 const MIN_SCENE_VARIANCE_SHARE: f64 = 0.1;
 
 /// The share `w = w_κ w_ρ` of [`SmoothScenes::smoothness`] (module docs): `κ` is the
-/// excess kurtosis of the nearest differences of `pilot`
-/// (the bicubic interpolation of one frame at `scale`) less those of its noise, white
-/// of `sigma` before the interpolation; `ρ₁` that of `frames`, the LR frames.
+/// excess kurtosis of the nearest differences of `pilot` (the bicubic interpolation of
+/// one frame at `scale`) less those of its noise, white of `sigma` before the
+/// interpolation; `ρ₁` is measured on `frames`, the LR frames.
 pub(crate) fn gaussian_share(
     pilot: ArrayView2<'_, f32>,
     frames: &[&Image],
@@ -164,7 +165,8 @@ fn difference_correlation(frames: &[&Image], sigma: f64) -> Option<f64> {
 mod tests {
     use super::*;
 
-    /// A horizontal sinusoid of angular frequency `omega` (rad/px) plus white noise.
+    /// A horizontal sinusoid of angular frequency `omega` (rad/px; 0: a constant) plus
+    /// white noise.
     fn wave(dim: (usize, usize), omega: f32, sigma: f64, seed: u64) -> Image {
         let clean = Array2::from_shape_fn(dim, |(_, x)| 100.0 + 50.0 * (omega * x as f32).sin());
         add_gaussian_noise(clean.view(), sigma, seed).unwrap()
@@ -189,10 +191,7 @@ mod tests {
     #[test]
     fn difference_correlation_of_white_noise_is_minus_one_half() {
         // E[(Δ²n)²] = 6σ², E[(Δn)²] = 2σ²: ρ = 1 - 6 / 4
-        let zero = Array2::<f32>::zeros((80, 80));
-        let frames: Vec<Image> = (0..3)
-            .map(|k| add_gaussian_noise(zero.view(), 5.0, k).unwrap())
-            .collect();
+        let frames: Vec<Image> = (0..3).map(|k| wave((80, 80), 0.0, 5.0, k)).collect();
         let refs: Vec<&Image> = frames.iter().collect();
         let rho = difference_correlation(&refs, 0.0).unwrap();
         assert!((rho + 0.5).abs() < 0.03, "{rho}");
@@ -203,10 +202,7 @@ mod tests {
 
     #[test]
     fn noise_alone_gets_no_share_and_a_smooth_wave_the_full_one() {
-        let zero = Array2::<f32>::zeros((48, 48));
-        let frames: Vec<Image> = (0..4)
-            .map(|k| add_gaussian_noise(zero.view(), 4.0, k).unwrap())
-            .collect();
+        let frames: Vec<Image> = (0..4).map(|k| wave((48, 48), 0.0, 4.0, k)).collect();
         let refs: Vec<&Image> = frames.iter().collect();
         let pilot = bicubic(frames[0].view(), 2.0).unwrap();
         let share = gaussian_share(pilot.view(), &refs, 2.0, 4.0, &SmoothScenes::default()).unwrap();

@@ -33,7 +33,11 @@ struct Burst {
 /// 8 frames of `scene` (HR 144x144) by the forward model: affine motion, Gaussian PSF,
 /// noise `sigma`, 8-bit quantisation.
 fn burst(scene_kind: Scene, sigma: f64, seed: u64) -> Burst {
-    let hr = render(scene_kind, (144, 144), seed).unwrap();
+    burst_of(render(scene_kind, (144, 144), seed).unwrap(), sigma, seed)
+}
+
+/// 8 frames of `hr` as [`burst`] makes them (motion and noise seeded by `seed + 50`).
+fn burst_of(hr: Image, sigma: f64, seed: u64) -> Burst {
     let sim = ForwardModel {
         frames: 8,
         scale: SCALE,
@@ -169,18 +173,8 @@ fn scenes_without_edges_get_the_gaussian_smoothness_prior() {
     // detail at every scale, so the smoothness term is not raised
     let mut rng = Rng::new(4);
     let rough = Array2::from_shape_fn((144, 144), |_| (128.0 + 30.0 * rng.gauss()) as f32);
-    let sim = ForwardModel {
-        frames: 8,
-        scale: SCALE,
-        psf: Psf::Gaussian { sigma: PSF_SIGMA },
-        noise_sigma: 1.0,
-        seed: 60,
-        ..Default::default()
-    }
-    .simulate(rough.view())
-    .unwrap();
-    let transforms: Vec<Transform> = sim.truth.iter().map(|t| t.transform).collect();
-    let r = reconstruct(&sim.frames, &transforms, 0, &config(Solver::recommended())).unwrap();
+    let b = burst_of(rough, 1.0, 10);
+    let r = reconstruct(&b.frames, &b.transforms, 0, &config(Solver::recommended())).unwrap();
     let m = r.solve.map.unwrap();
     // the differences' kurtosis alone would raise it: only the correlation stops it
     let kurtosis_only = Solver::Map(MapConfig {
@@ -190,7 +184,7 @@ fn scenes_without_edges_get_the_gaussian_smoothness_prior() {
         }),
         ..Default::default()
     });
-    let k = reconstruct(&sim.frames, &transforms, 0, &config(kurtosis_only)).unwrap();
+    let k = reconstruct(&b.frames, &b.transforms, 0, &config(kurtosis_only)).unwrap();
     let mk = k.solve.map.unwrap();
     eprintln!(
         "rough texture: share {:.3} (kurtosis alone {:.3})",
