@@ -12,6 +12,7 @@
 mod bench;
 mod bounds;
 mod datasets;
+mod oracle;
 mod registration;
 mod sampler;
 mod superres;

@@ -42,11 +42,12 @@ use imaging::warp::{Border, Interpolation, WarpOptions, warp};
 use serde::{Deserialize, Serialize};
 use srrecon::blur_field::BlurFieldConfig;
 use srrecon::map::{CrossValidation, MapConfig};
-use srrecon::operator::OperatorConfig;
+use srrecon::operator::{Operator, OperatorConfig};
 use srrecon::robust::RobustConfig;
 use srrecon::{FrameInputs, Pipeline, PipelineConfig, ReconstructionConfig, Solver, reconstruct_with};
 
 use crate::bounds::Figure;
+use crate::oracle::{OracleConfig, Spectrum, lmmse};
 
 /// Magnification of every set (thesis: "magnified by a factor of 1.8 in all the cases").
 const SCALE: f64 = 1.8;
@@ -98,6 +99,10 @@ pub struct Level {
     /// [`BLUR_PNG_SCALE`], on frame k's HR grid), if any.
     #[serde(default)]
     pub blur_fields: Option<Vec<String>>,
+    /// Every frame's gain field (16-bit PNG, gain x 255, frame k's LR grid), if lit;
+    /// the linear oracle's imaging model ([`crate::oracle`]).
+    #[serde(default)]
+    pub gains: Option<Vec<String>>,
 }
 
 /// The manifest of the SR data sets.
@@ -195,15 +200,25 @@ pub fn generate(out_dir: &Path) -> Result<(), String> {
                 save_grey(root.join(&rel), f.view(), BitDepth::Eight).map_err(err("save frame"))?;
                 frames.push(rel);
             }
-            let reference_gain = match &sim.truth[0].gain {
-                Some(g) => {
-                    let rel = format!("{lvl_dir}/gain0.png");
-                    save_grey(root.join(&rel), g.mapv(|v| v * 255.0).view(), BitDepth::Sixteen)
-                        .map_err(err("save gain"))?;
-                    Some(rel)
+            let gains = match sim
+                .truth
+                .iter()
+                .map(|t| t.gain.as_ref())
+                .collect::<Option<Vec<_>>>()
+            {
+                Some(fields) => {
+                    let mut names = Vec::new();
+                    for (k, g) in fields.iter().enumerate() {
+                        let rel = format!("{lvl_dir}/gain{k}.png");
+                        save_grey(root.join(&rel), g.mapv(|v| v * 255.0).view(), BitDepth::Sixteen)
+                            .map_err(err("save gain"))?;
+                        names.push(rel);
+                    }
+                    Some(names)
                 }
                 None => None,
             };
+            let reference_gain = gains.as_ref().and_then(|g| g.first().cloned());
             let blur_fields = match sim
                 .truth
                 .iter()
@@ -238,6 +253,7 @@ pub fn generate(out_dir: &Path) -> Result<(), String> {
                 varying_blur: spec.model.varying_blur,
                 reference_gain,
                 blur_fields,
+                gains,
             });
         }
     }
@@ -250,9 +266,11 @@ pub fn generate(out_dir: &Path) -> Result<(), String> {
 const NOTES: &str = "## Where the error comes from (development measurements)\n\n\
 - **Ill-posedness dominates.** The PSF (σ = √2 HR px) passes almost nothing above 0.3 cycles/HR px, and the \
   `buildings` scene has much fine texture there: even noise-free frames give ε_re ≈ 0.51–0.54x bicubic on set 1 \
-  (least squares, L1 + BTV). An *oracle* Wiener filter (the truth's own spectrum, ideal uniform sampling, PSF \
-  only — optimistic) reaches 0.51 / 0.67x (set 1, σ 1 / 6), 0.57 / 0.71x (set 2 with the mid PSF) and \
-  0.53 / 0.71x (set 3): the σ = 6 targets (≤ 0.7x) are at or beyond what any linear estimator can do on these sets.\n\
+  (least squares, L1 + BTV). The linear oracles of the tables (live figures) bound what the data allow a linear \
+  method: on set 3 at σ 6 even the periodogram oracle, which knows every frequency's power of the truth, stays \
+  above 0.7x bicubic, because each frame's own fall-off leaves the reference's bright parts seen by darker frames \
+  (fewer effective frames). The \
+  recommended (nonlinear) reconstruction beats the isotropic oracle on sets 1 and 3 at low noise.\n\
 - **Noise amplification.** Unregularised L1 (and least squares, which diverges past ~30 CG iterations) fits \
   the noise and model error; the recommended reconstruction is 15–27 % below the L1 column at σ = 1 and \
   3–8 % at σ = 6.\n\
@@ -305,6 +323,10 @@ struct Row {
     /// MAP with true transforms and the known fields' part that the data determine:
     /// each frame's blur variance relative to the frames' mean, around the single PSF.
     ideal_map_relative: Option<f64>,
+    /// The linear oracles ([`crate::oracle`]): eps_re of the LMMSE estimate given the
+    /// true imaging model and the truth's isotropic (ring-averaged) spectrum, and given
+    /// its periodogram.
+    oracle: (f64, f64),
     /// MAP after phase registration.
     phase_map: f64,
     /// (eps_ms, eps_re, frames dropped) for RANSAC, GD, phase.
@@ -434,8 +456,62 @@ fn relative_fields(fields: &[Option<Image>], sigma0: f64) -> Result<Vec<Option<I
         .collect())
 }
 
+/// The linear oracle's estimate of the unlit scene ([`crate::oracle::lmmse`]) with the
+/// level's true transforms, PSF, blur fields (set 2) and gain fields (set 3).
+fn linear_oracle(
+    root: &Path,
+    level: &Level,
+    frames: &[Image],
+    truths: &[Transform],
+    blur_fields: Option<&[Option<Image>]>,
+    unlit: &Image,
+    config: &OracleConfig,
+) -> Result<Image, String> {
+    let gains = match &level.gains {
+        Some(names) => Some(
+            names
+                .iter()
+                .map(|n| {
+                    Ok(Some(
+                        load_grey(root.join(n))
+                            .map_err(err("load gain"))?
+                            .mapv(|v| v / 255.0),
+                    ))
+                })
+                .collect::<Result<Vec<_>, String>>()?,
+        ),
+        None if level.reference_gain.is_some() => {
+            return Err("a lit level without per-frame gains: run `cargo xtask datasets` again".into());
+        }
+        None => None,
+    };
+    let dims: Vec<(usize, usize)> = frames.iter().map(Image::dim).collect();
+    let cfg = OperatorConfig {
+        scale: level.scale,
+        psf: level.psf,
+        ..Default::default()
+    };
+    let mut op =
+        Operator::new(dims[0], &dims, truths, gains.as_deref(), &cfg).map_err(err("oracle operator"))?;
+    if let Some(fields) = blur_fields {
+        let views: Vec<_> = fields.iter().map(|f| f.as_ref().map(|f| f.view())).collect();
+        op.set_blur_fields(&views).map_err(err("oracle blur fields"))?;
+    }
+    // the frames' noise and their 8-bit quantisation (uniform, variance 1/12)
+    let noise_variance = level.sigma * level.sigma + 1.0 / 12.0;
+    let out = lmmse(&op, frames, unlit, noise_variance, config)?;
+    if !out.converged {
+        return Err(format!(
+            "the linear oracle did not converge in {} iterations",
+            out.iterations
+        ));
+    }
+    Ok(out.image)
+}
+
 fn run_level(root: &Path, level: &Level) -> Result<Row, String> {
-    let mut truth = load_grey(root.join(&level.hr)).map_err(err("load hr"))?;
+    let unlit = load_grey(root.join(&level.hr)).map_err(err("load hr"))?;
+    let mut truth = unlit.clone();
     let frames: Vec<Image> = level
         .frames
         .iter()
@@ -446,6 +522,7 @@ fn run_level(root: &Path, level: &Level) -> Result<Row, String> {
         .iter()
         .map(|m| Transform::from_matrix(*m).map_err(err("transform")))
         .collect::<Result<_, _>>()?;
+    let mut reference_gain = None;
     if let Some(g) = &level.reference_gain {
         let gain = load_grey(root.join(g))
             .map_err(err("load gain"))?
@@ -454,7 +531,8 @@ fn run_level(root: &Path, level: &Level) -> Result<Row, String> {
         if up.dim() != truth.dim() {
             return Err("gain field does not match the HR grid".into());
         }
-        truth = truth * up;
+        truth *= &up;
+        reference_gain = Some(up);
     }
     let rcfg = reconstruction_config(level);
     let bic = srrecon::baseline::bicubic(frames[0].view(), level.scale).map_err(err("bicubic"))?;
@@ -517,7 +595,29 @@ fn run_level(root: &Path, level: &Level) -> Result<Row, String> {
         }
         None => None,
     };
-    let (ideal_map_field, ideal_map_relative) = match blur_fields(root, level, &truths)? {
+    let known_fields = blur_fields(root, level, &truths)?;
+    let mut oracle = [f64::NAN; 2];
+    for (o, spectrum) in oracle.iter_mut().zip([Spectrum::Radial, Spectrum::Periodogram]) {
+        let cfg = OracleConfig {
+            spectrum,
+            ..Default::default()
+        };
+        let est = linear_oracle(
+            root,
+            level,
+            &frames,
+            &truths,
+            known_fields.as_deref(),
+            &unlit,
+            &cfg,
+        )?;
+        let est = match &reference_gain {
+            Some(g) => est * g,
+            None => est,
+        };
+        *o = eps_re(&est, &truth)?;
+    }
+    let (ideal_map_field, ideal_map_relative) = match known_fields {
         Some(fields) => {
             let cfg = ReconstructionConfig {
                 operator: OperatorConfig {
@@ -588,6 +688,7 @@ fn run_level(root: &Path, level: &Level) -> Result<Row, String> {
         ideal_map_estimated_cv,
         ideal_map_field,
         ideal_map_relative,
+        oracle: (oracle[0], oracle[1]),
         phase_map: eps_re(&phase_map.image, &truth)?,
         methods,
     })
@@ -652,11 +753,11 @@ fn recommended_table(set: u32, rows: &[Row]) -> String {
     if field {
         s += " Ideal, + estimated fields + cross-validated ε_re | + fields + cross-validated / bicubic |";
     }
-    s += " Phase, recommended ε_re | phase recommended / bicubic |\n|---|---|---|---|---|---|";
+    s += " Phase, recommended ε_re | phase recommended / bicubic | Linear oracle, isotropic spectrum ε_re | / bicubic | Linear oracle, periodogram ε_re | / bicubic |\n|---|---|---|---|---|---|";
     if field {
         s += "---|---|---|---|---|---|---|---|";
     }
-    s += "---|---|---|---|\n";
+    s += "---|---|---|---|---|---|---|---|\n";
     for r in rows {
         let t = target(set, r.sigma);
         let ratio = r.ideal_map.0 / r.bicubic;
@@ -693,7 +794,15 @@ fn recommended_table(set: u32, rows: &[Row]) -> String {
                 None => s += " – | – |",
             }
         }
-        s += &format!(" {:.3} | {:.3} |\n", r.phase_map, r.phase_map / r.bicubic);
+        s += &format!(
+            " {:.3} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} |\n",
+            r.phase_map,
+            r.phase_map / r.bicubic,
+            r.oracle.0,
+            r.oracle.0 / r.bicubic,
+            r.oracle.1,
+            r.oracle.1 / r.bicubic
+        );
     }
     s
 }
@@ -720,6 +829,14 @@ fn figures(set: u32, rows: &[Row]) -> Vec<Figure> {
         out.push(Figure {
             key: key("phase_recommended_over_bicubic"),
             value: r.phase_map / r.bicubic,
+        });
+        out.push(Figure {
+            key: key("linear_oracle_isotropic_over_bicubic"),
+            value: r.oracle.0 / r.bicubic,
+        });
+        out.push(Figure {
+            key: key("linear_oracle_periodogram_over_bicubic"),
+            value: r.oracle.1 / r.bicubic,
         });
         if let Some(f) = r.ideal_map_estimated {
             out.push(Figure {
@@ -778,7 +895,12 @@ pub fn tables(gen_dir: &Path, out_md: &Path) -> Result<(String, Vec<Figure>), St
          and, as oracles, given the known fields' relative part (each frame's blur variance minus the frames' mean, around the mid-range PSF: \
          the best the estimator can find) and the known blur fields themselves (`srrecon::FrameInputs::blur_sigma`). \
          \"Cross-validated c_λ\": the same reconstruction with the BTV constant chosen per burst by 4-fold cross-validation over the frames \
-         (`MapConfig::cross_validation`, the CLI's `--cross-validate`; about 12 times the time here; the chosen c_λ in brackets, the default is 0.2).\n\n",
+         (`MapConfig::cross_validation`, the CLI's `--cross-validate`; about 12 times the time here; the chosen c_λ in brackets, the default is 0.2). \
+         \"Linear oracle\" (xtask's `oracle` module): the linear minimum-mean-square-error estimate given everything — the true transforms, \
+         PSF, blur fields (set 2) and every frame's gain field (set 3), the noise variance and, as the prior, the truth's own power spectrum: \
+         averaged over rings of equal |f| (\"isotropic\": the scene's power law, which a method could estimate) or per frequency \
+         (\"periodogram\": the most a linear method could know). No method is given these; the columns say how far the data themselves \
+         carry a linear reconstruction.\n\n",
         manifest.levels.first().map_or("?", |l| l.scene.as_str()),
         HR_DIM.1,
         HR_DIM.0
