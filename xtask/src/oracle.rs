@@ -4,7 +4,8 @@
 //!
 //! With the scene modelled as a stationary Gaussian field of mean `m` and covariance
 //! `C` (circulant on the HR grid, spectrum the truth's periodogram
-//! `S(f) = |Z(f) - m δ(f)|² / N`) and the frames as `y_k = H_k z + n_k`, white noise of
+//! `S(f) = |Z(f) - m δ(f)|² / N` or its average over rings of equal `|f|`,
+//! [`Spectrum`]) and the frames as `y_k = H_k z + n_k`, white noise of
 //! variance `σ² + 1/12` (the frames' noise and their 8-bit quantisation), the
 //! linear minimum-mean-square-error estimate is
 //!
@@ -13,7 +14,8 @@
 //! ```
 //!
 //! (`W`: the operator's support masks, the LR pixels the HR grid fully explains). The
-//! system is solved by conjugate gradients; `I + …` has every eigenvalue ≥ 1, so the
+//! system is solved by conjugate gradients, preconditioned by its shift-invariant
+//! approximation (`preconditioner`); `I + …` has every eigenvalue ≥ 1, so the
 //! iteration is stable however small the spectrum gets at high frequencies. For a
 //! shift-invariant problem `ẑ` is the Wiener filter with the truth's spectrum — the
 //! best per-frequency linear estimate of this very image. No method sees the truth's
@@ -23,6 +25,7 @@
 use std::sync::Arc;
 
 use imaging::Image;
+use rayon::prelude::*;
 use rustfft::num_complex::Complex64;
 use rustfft::{Fft, FftPlanner};
 use srrecon::operator::Operator;
@@ -110,6 +113,8 @@ impl SpectralFilter {
         data
     }
 
+    /// The 2-D DFT (or its unnormalised inverse) in place: the rows, then the
+    /// columns through a transposed copy, each set of lines in parallel.
     fn lines(&self, data: &mut [Complex64], inverse: bool) {
         let (h, w) = self.dim;
         let (rf, cf) = if inverse {
@@ -117,18 +122,11 @@ impl SpectralFilter {
         } else {
             (&self.row.0, &self.col.0)
         };
-        for line in data.chunks_exact_mut(w) {
-            rf.process(line);
-        }
-        let mut col = vec![Complex64::new(0.0, 0.0); h];
-        for u in 0..w {
-            for (v, c) in col.iter_mut().enumerate() {
-                *c = data[v * w + u];
-            }
-            cf.process(&mut col);
-            for (v, c) in col.iter().enumerate() {
-                data[v * w + u] = *c;
-            }
+        data.par_chunks_exact_mut(w).for_each(|line| rf.process(line));
+        let mut cols: Vec<Complex64> = (0..w * h).map(|i| data[(i % h) * w + i / h]).collect();
+        cols.par_chunks_exact_mut(h).for_each(|line| cf.process(line));
+        for (i, c) in cols.into_iter().enumerate() {
+            data[(i % h) * w + i / h] = c;
         }
     }
 
