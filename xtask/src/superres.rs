@@ -269,8 +269,9 @@ const NOTES: &str = "## Where the error comes from (development measurements)\n\
   (least squares, L1 + BTV). The linear oracles of the tables (live figures) bound what the data allow a linear \
   method: on set 3 at σ 6 even the periodogram oracle, which knows every frequency's power of the truth, stays \
   above 0.7x bicubic, because each frame's own fall-off leaves the reference's bright parts seen by darker frames \
-  (fewer effective frames). The \
-  recommended (nonlinear) reconstruction beats the isotropic oracle on sets 1 and 3 at low noise.\n\
+  (fewer effective frames; `datasets/bounds.toml` holds the oracle above 0.7 there). The recommended \
+  (nonlinear) reconstruction beats the isotropic oracle on set 1 at every σ, on set 3 at σ 1 and 1.73 and, \
+  given the known blur fields, on set 2.\n\
 - **Noise amplification.** Unregularised L1 (and least squares, which diverges past ~30 CG iterations) fits \
   the noise and model error; the recommended reconstruction is 15–27 % below the L1 column at σ = 1 and \
   3–8 % at σ = 6.\n\
