@@ -68,7 +68,7 @@ impl Default for OracleConfig {
 pub struct Oracle {
     /// `ẑ` on the operator's HR grid.
     pub image: Image,
-    /// CG iterations run.
+    /// PCG iterations run.
     pub iterations: usize,
     /// Whether the residual fell by [`OracleConfig::tolerance`].
     pub converged: bool,
@@ -84,26 +84,36 @@ struct SpectralFilter {
 }
 
 impl SpectralFilter {
-    /// `C^½` of the stationary prior whose spectrum is the periodogram of `truth - m`.
+    /// `C^½` of the stationary prior whose spectrum is the periodogram of `truth - m`,
+    /// or its ring average ([`Spectrum`]).
     fn prior_root(truth: &Image, mean: f64, kind: Spectrum) -> SpectralFilter {
         let (h, w) = truth.dim();
         let mut planner = FftPlanner::<f64>::new();
-        let mut f = SpectralFilter {
+        let unit = SpectralFilter {
             dim: (h, w),
-            symbol: vec![1.0; h * w],
+            symbol: Vec::new(),
             row: (planner.plan_fft_forward(w), planner.plan_fft_inverse(w)),
             col: (planner.plan_fft_forward(h), planner.plan_fft_inverse(h)),
         };
-        let spectrum = f.transform(truth.iter().map(|&v| f64::from(v) - mean).collect());
-        // sqrt(S) = |Z| / sqrt(N)
-        let n = ((h * w) as f64).sqrt();
-        let power: Vec<f64> = spectrum.iter().map(|c| c.norm_sqr() / (n * n)).collect();
+        let spectrum = unit.transform(truth.iter().map(|&v| f64::from(v) - mean).collect());
+        // S = |Z|² / N
+        let n = (h * w) as f64;
+        let power: Vec<f64> = spectrum.iter().map(|c| c.norm_sqr() / n).collect();
         let power = match kind {
             Spectrum::Periodogram => power,
             Spectrum::Radial => radial_average(&power, h, w),
         };
-        f.symbol = power.iter().map(|p| p.sqrt()).collect();
-        f
+        unit.with_symbol(power.iter().map(|p| p.sqrt()).collect())
+    }
+
+    /// The filter with the same grid and FFT plans and transfer function `symbol`.
+    fn with_symbol(&self, symbol: Vec<f64>) -> SpectralFilter {
+        SpectralFilter {
+            dim: self.dim,
+            symbol,
+            row: self.row.clone(),
+            col: self.col.clone(),
+        }
     }
 
     /// The 2-D DFT of a row-major buffer.
@@ -168,12 +178,7 @@ fn preconditioner(
         .zip(&root.symbol)
         .map(|(d, s)| 1.0 / (1.0 + s * s * d.norm() * inv_var))
         .collect();
-    Ok(SpectralFilter {
-        dim: root.dim,
-        symbol,
-        row: root.row.clone(),
-        col: root.col.clone(),
-    })
+    Ok(root.with_symbol(symbol))
 }
 
 /// The ring of `(v, u)` on an `h x w` DFT grid: `|f|` in units of the coarser axis's

@@ -175,6 +175,29 @@ fn specs() -> Vec<SetSpec> {
     ]
 }
 
+/// Saves one field per frame as `{lvl_dir}/{prefix}{k}.png` (16-bit, values times
+/// `factor`) and returns the names relative to `root`; `None` unless every frame has
+/// one.
+fn save_frame_fields<'a>(
+    root: &Path,
+    lvl_dir: &str,
+    prefix: &str,
+    fields: impl Iterator<Item = Option<&'a Image>>,
+    factor: f32,
+) -> Result<Option<Vec<String>>, String> {
+    let Some(fields) = fields.collect::<Option<Vec<_>>>() else {
+        return Ok(None);
+    };
+    let mut names = Vec::new();
+    for (k, f) in fields.iter().enumerate() {
+        let rel = format!("{lvl_dir}/{prefix}{k}.png");
+        save_grey(root.join(&rel), f.mapv(|v| v * factor).view(), BitDepth::Sixteen)
+            .map_err(err("save field"))?;
+        names.push(rel);
+    }
+    Ok(Some(names))
+}
+
 /// Writes SR data sets 1–3 under `out_dir/superres/` (PNGs + `manifest.json`).
 pub fn generate(out_dir: &Path) -> Result<(), String> {
     let root = out_dir.join("superres");
@@ -200,47 +223,21 @@ pub fn generate(out_dir: &Path) -> Result<(), String> {
                 save_grey(root.join(&rel), f.view(), BitDepth::Eight).map_err(err("save frame"))?;
                 frames.push(rel);
             }
-            let gains = match sim
-                .truth
-                .iter()
-                .map(|t| t.gain.as_ref())
-                .collect::<Option<Vec<_>>>()
-            {
-                Some(fields) => {
-                    let mut names = Vec::new();
-                    for (k, g) in fields.iter().enumerate() {
-                        let rel = format!("{lvl_dir}/gain{k}.png");
-                        save_grey(root.join(&rel), g.mapv(|v| v * 255.0).view(), BitDepth::Sixteen)
-                            .map_err(err("save gain"))?;
-                        names.push(rel);
-                    }
-                    Some(names)
-                }
-                None => None,
-            };
+            let gains = save_frame_fields(
+                &root,
+                &lvl_dir,
+                "gain",
+                sim.truth.iter().map(|t| t.gain.as_ref()),
+                255.0,
+            )?;
             let reference_gain = gains.as_ref().and_then(|g| g.first().cloned());
-            let blur_fields = match sim
-                .truth
-                .iter()
-                .map(|t| t.blur_sigma.as_ref())
-                .collect::<Option<Vec<_>>>()
-            {
-                Some(fields) => {
-                    let mut names = Vec::new();
-                    for (k, f) in fields.iter().enumerate() {
-                        let rel = format!("{lvl_dir}/blur{k}.png");
-                        save_grey(
-                            root.join(&rel),
-                            f.mapv(|v| v * BLUR_PNG_SCALE).view(),
-                            BitDepth::Sixteen,
-                        )
-                        .map_err(err("save blur field"))?;
-                        names.push(rel);
-                    }
-                    Some(names)
-                }
-                None => None,
-            };
+            let blur_fields = save_frame_fields(
+                &root,
+                &lvl_dir,
+                "blur",
+                sim.truth.iter().map(|t| t.blur_sigma.as_ref()),
+                BLUR_PNG_SCALE,
+            )?;
             levels.push(Level {
                 set: spec.set,
                 sigma,
@@ -457,17 +454,15 @@ fn relative_fields(fields: &[Option<Image>], sigma0: f64) -> Result<Vec<Option<I
         .collect())
 }
 
-/// The linear oracle's estimate of the unlit scene ([`crate::oracle::lmmse`]) with the
-/// level's true transforms, PSF, blur fields (set 2) and gain fields (set 3).
-fn linear_oracle(
+/// The linear oracle's imaging model ([`crate::oracle::lmmse`]): the level's true
+/// transforms, PSF, blur fields (set 2) and every frame's gain field (set 3).
+fn oracle_operator(
     root: &Path,
     level: &Level,
     frames: &[Image],
     truths: &[Transform],
     blur_fields: Option<&[Option<Image>]>,
-    unlit: &Image,
-    config: &OracleConfig,
-) -> Result<Image, String> {
+) -> Result<Operator, String> {
     let gains = match &level.gains {
         Some(names) => Some(
             names
@@ -498,16 +493,7 @@ fn linear_oracle(
         let views: Vec<_> = fields.iter().map(|f| f.as_ref().map(|f| f.view())).collect();
         op.set_blur_fields(&views).map_err(err("oracle blur fields"))?;
     }
-    // the frames' noise and their 8-bit quantisation (uniform, variance 1/12)
-    let noise_variance = level.sigma * level.sigma + 1.0 / 12.0;
-    let out = lmmse(&op, frames, unlit, noise_variance, config)?;
-    if !out.converged {
-        return Err(format!(
-            "the linear oracle did not converge in {} iterations",
-            out.iterations
-        ));
-    }
-    Ok(out.image)
+    Ok(op)
 }
 
 fn run_level(root: &Path, level: &Level) -> Result<Row, String> {
@@ -597,24 +583,26 @@ fn run_level(root: &Path, level: &Level) -> Result<Row, String> {
         None => None,
     };
     let known_fields = blur_fields(root, level, &truths)?;
+    let oracle_op = oracle_operator(root, level, &frames, &truths, known_fields.as_deref())?;
+    // the frames' noise and their 8-bit quantisation (uniform, variance 1/12)
+    let noise_variance = level.sigma * level.sigma + 1.0 / 12.0;
     let mut oracle = [f64::NAN; 2];
     for (o, spectrum) in oracle.iter_mut().zip([Spectrum::Radial, Spectrum::Periodogram]) {
         let cfg = OracleConfig {
             spectrum,
             ..Default::default()
         };
-        let est = linear_oracle(
-            root,
-            level,
-            &frames,
-            &truths,
-            known_fields.as_deref(),
-            &unlit,
-            &cfg,
-        )?;
+        let out = lmmse(&oracle_op, &frames, &unlit, noise_variance, &cfg)?;
+        if !out.converged {
+            return Err(format!(
+                "the linear oracle did not converge in {} iterations",
+                out.iterations
+            ));
+        }
+        // the oracle estimates the unlit scene; the truth is as the reference sees it
         let est = match &reference_gain {
-            Some(g) => est * g,
-            None => est,
+            Some(g) => out.image * g,
+            None => out.image,
         };
         *o = eps_re(&est, &truth)?;
     }
