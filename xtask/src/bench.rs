@@ -5,7 +5,7 @@ use std::path::Path;
 use std::process::Command;
 
 /// Crates with criterion benches, in dependency order.
-pub const BENCH_CRATES: &[&str] = &["localphase", "register", "srrecon", "mrf-bp"];
+pub const BENCH_CRATES: &[&str] = &["localphase", "register", "srrecon", "mrf-bp", "procam"];
 
 /// One benchmark's median from criterion's `estimates.json`.
 #[derive(Debug, Clone)]

@@ -8,11 +8,15 @@
 //! * `reproduce` — datasets + tables + plots: the main job
 //! * `bench` — run the criterion benches and summarise them
 //! * `theory` — the local-phase error theory of thesis Fig 3.4
+//!
+//! The tables cover registration (ch 3.7), super-resolution (ch 3.7.3) and
+//! projector-camera artifact removal (ch 5.5).
 
 mod bench;
 mod bounds;
 mod datasets;
 mod oracle;
+mod procam;
 mod registration;
 mod sampler;
 mod superres;
@@ -80,6 +84,11 @@ fn datasets(root: &Path, spec: Option<&Path>) -> Result<(), String> {
     superres::generate(&generated)?;
     let sr = generated.join("superres");
     println!("super-resolution sets in {}", sr.display());
+    procam::generate(&generated)?;
+    println!(
+        "projector-camera captures in {}",
+        generated.join("procam").display()
+    );
     let mut counts = std::collections::BTreeMap::<&str, usize>::new();
     for p in &m.pairs {
         *counts.entry(p.set.as_str()).or_default() += 1;
@@ -107,6 +116,10 @@ fn tables(root: &Path, check: bool) -> Result<bool, String> {
     figures.extend(figs);
     let (md, figs) = superres::tables(&generated, &root.join("docs/results/superres.md"))?;
     print!("{md}");
+    figures.extend(figs);
+    let (md, figs) = procam::tables(&generated)?;
+    print!("{md}");
+    write_result(root, "procam.md", &md)?;
     figures.extend(figs);
     if !check {
         return Ok(true);

@@ -7,6 +7,7 @@
 mod degrade;
 mod error;
 mod output;
+mod procam_cmd;
 mod progress;
 mod register_cmd;
 mod superres_cmd;
@@ -31,6 +32,8 @@ enum Command {
     Register(register_cmd::RegisterArgs),
     /// Multi-frame super-resolution of a burst of frames.
     Superres(superres_cmd::SuperresArgs),
+    /// Remove projector pixelation and defocus from a capture of a projected image.
+    Procam(procam_cmd::ProcamArgs),
 }
 
 fn main() {
@@ -39,6 +42,7 @@ fn main() {
         Command::Degrade(a) => degrade::run(a),
         Command::Register(a) => register_cmd::run(a),
         Command::Superres(a) => superres_cmd::run(a),
+        Command::Procam(a) => procam_cmd::run(a),
     };
     if let Err(e) = result {
         eprintln!("hqimage: {e}");
