@@ -35,12 +35,18 @@ struct BoundsFile {
 }
 
 /// Compares `figures` against the bounds file; returns one line per miss (a bound whose
-/// figure is missing, NaN, above `max` or below `min`).
-pub fn check(figures: &[Figure], path: &Path) -> Result<Vec<String>, String> {
+/// figure is missing, NaN, above `max` or below `min`). With `table`, only the bounds of
+/// that table (keys `table/...`) are checked.
+pub fn check(figures: &[Figure], path: &Path, table: Option<&str>) -> Result<Vec<String>, String> {
     let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
     let file: BoundsFile = toml::from_str(&text).map_err(|e| format!("{}: {e}", path.display()))?;
     let mut misses = Vec::new();
-    for b in &file.bound {
+    let prefix = table.map(|t| format!("{t}/"));
+    for b in file
+        .bound
+        .iter()
+        .filter(|b| prefix.as_ref().is_none_or(|p| b.key.starts_with(p.as_str())))
+    {
         match figures.iter().find(|f| f.key == b.key) {
             None => misses.push(format!("{}: not measured", b.key)),
             Some(f) if f.value.is_nan() => misses.push(format!("{}: NaN", b.key)),
@@ -79,9 +85,10 @@ mod tests {
                 value: 1.0,
             },
         ];
-        let m = check(&figs, &p).unwrap();
+        let m = check(&figs, &p, None).unwrap();
         assert_eq!(m.len(), 2, "{m:?}");
         assert!(m[0].starts_with("b:") && m[1].starts_with("c:"));
+        assert!(check(&figs, &p, Some("a")).unwrap().is_empty());
         std::fs::remove_file(&p).unwrap();
     }
 }

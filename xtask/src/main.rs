@@ -2,9 +2,9 @@
 //! and table contract):
 //!
 //! * `datasets`  — regenerate every synthetic benchmark set into `datasets/generated/`
-//! * `tables [--check]` — run the experiments on them, print the error tables beside the
-//!   thesis figures, write them to `docs/results/`; `--check` compares against
-//!   `datasets/bounds.toml` and fails on any miss
+//! * `tables [--check] [--only TABLE]` — run the experiments on them, print the error
+//!   tables beside the thesis figures, write them to `docs/results/`; `--check` compares
+//!   against `datasets/bounds.toml` and fails on any miss; `--only` runs one table
 //! * `reproduce` — datasets + tables + plots: the main job
 //! * `bench` — run the criterion benches and summarise them
 //! * `theory` — the local-phase error theory of thesis Fig 3.4
@@ -46,6 +46,9 @@ enum Task {
         /// Compare against datasets/bounds.toml and exit non-zero on any miss.
         #[arg(long)]
         check: bool,
+        /// Only this table (and its bounds): registration, superres or procam.
+        #[arg(long, value_parser = ["registration", "superres", "procam"])]
+        only: Option<String>,
     },
     /// Datasets, tables and plots: the main job.
     Reproduce,
@@ -107,24 +110,31 @@ fn datasets(root: &Path, spec: Option<&Path>) -> Result<(), String> {
     Ok(())
 }
 
-fn tables(root: &Path, check: bool) -> Result<bool, String> {
+fn tables(root: &Path, check: bool, only: Option<&str>) -> Result<bool, String> {
     let generated = root.join("datasets/generated");
+    let run = |t: &str| only.is_none_or(|o| o == t);
     let mut figures = Vec::new();
-    let (md, figs) = registration::run(&generated.join("registration"))?;
-    print!("{md}");
-    write_result(root, "registration.md", &md)?;
-    figures.extend(figs);
-    let (md, figs) = superres::tables(&generated, &root.join("docs/results/superres.md"))?;
-    print!("{md}");
-    figures.extend(figs);
-    let (md, figs) = procam::tables(&generated)?;
-    print!("{md}");
-    write_result(root, "procam.md", &md)?;
-    figures.extend(figs);
+    if run("registration") {
+        let (md, figs) = registration::run(&generated.join("registration"))?;
+        print!("{md}");
+        write_result(root, "registration.md", &md)?;
+        figures.extend(figs);
+    }
+    if run("superres") {
+        let (md, figs) = superres::tables(&generated, &root.join("docs/results/superres.md"))?;
+        print!("{md}");
+        figures.extend(figs);
+    }
+    if run("procam") {
+        let (md, figs) = procam::tables(&generated)?;
+        print!("{md}");
+        write_result(root, "procam.md", &md)?;
+        figures.extend(figs);
+    }
     if !check {
         return Ok(true);
     }
-    let misses = bounds::check(&figures, &root.join("datasets/bounds.toml"))?;
+    let misses = bounds::check(&figures, &root.join("datasets/bounds.toml"), only)?;
     for m in &misses {
         eprintln!("bound missed: {m}");
     }
@@ -141,7 +151,7 @@ fn main() {
     let root = workspace_root();
     let result = match cli.command {
         Task::Datasets { spec } => datasets(&root, spec.as_deref()),
-        Task::Tables { check } => tables(&root, check).and_then(|ok| {
+        Task::Tables { check, only } => tables(&root, check, only.as_deref()).and_then(|ok| {
             if ok {
                 Ok(())
             } else {
@@ -149,7 +159,7 @@ fn main() {
             }
         }),
         Task::Reproduce => datasets(&root, None)
-            .and_then(|()| tables(&root, false))
+            .and_then(|()| tables(&root, false, None))
             .and_then(|_| theory(&root)),
         Task::Theory => theory(&root),
         Task::Bench { only } => bench::run(&root, only.as_deref()),

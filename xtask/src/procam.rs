@@ -16,7 +16,7 @@ use imaging::io::{BitDepth, load_grey, save_grey};
 use imaging::metrics::rmse;
 use imaging::scenes::{Scene, render};
 use procam::accuracy::centre_accuracy;
-use procam::locate::CentreMethod;
+use procam::locate::{CentreMethod, FrequencySearch};
 use procam::reformation::{ReformationConfig, simulate};
 use procam::restore::CellValues;
 use procam::{Centre, ProcamConfig, restore_capture};
@@ -113,6 +113,13 @@ fn cases() -> Vec<Case> {
             cfg: with(&|c| c.projector_to_camera = tilt),
         },
         Case {
+            name: "coarse",
+            what: "closer camera: 8 px per projector pixel, rotated 0.3 rad",
+            scene: Scene::Mixed,
+            textured: false,
+            cfg: with(&|c| c.projector_to_camera = rotated(0.3, 8.0)),
+        },
+        Case {
             name: "dim",
             what: "dim projection (gain 0.4), noise 4, camera blur 0.5 px",
             scene: Scene::Buildings,
@@ -135,6 +142,8 @@ struct CaseRecord {
     camera_blur: f64,
     noise_sigma: f64,
     textured: bool,
+    /// Camera pixels per projector pixel (at the image centre).
+    pitch: f64,
 }
 
 #[derive(Debug, Serialize, Deserialize)]
@@ -203,6 +212,7 @@ pub fn generate(out_dir: &Path) -> Result<(), String> {
             camera_blur: cfg.camera_blur,
             noise_sigma: cfg.noise_sigma,
             textured: case.textured,
+            pitch: pitch_at_centre(&cfg),
         });
     }
     let json = serde_json::to_string_pretty(&Manifest {
@@ -213,10 +223,25 @@ pub fn generate(out_dir: &Path) -> Result<(), String> {
     std::fs::write(root.join("manifest.json"), json).map_err(err("write manifest"))
 }
 
-/// The thesis's method: centroid centres, no lattice smoothing or completion, 3 x 3 window values,
+/// Camera pixels per projector pixel at the camera image's centre (the mean of the
+/// two lattice steps there).
+fn pitch_at_centre(cfg: &ReformationConfig) -> f64 {
+    let t = &cfg.projector_to_camera;
+    let centre = (0.5 * cfg.camera_dim.1 as f64, 0.5 * cfg.camera_dim.0 as f64);
+    let Some((u, v)) = t.inverse().ok().and_then(|inv| inv.try_apply(centre.0, centre.1)) else {
+        return f64::NAN;
+    };
+    let at = |a: f64, b: f64| t.try_apply(a, b).unwrap_or((f64::NAN, f64::NAN));
+    let (p, pi, pj) = (at(u, v), at(u + 1.0, v), at(u, v + 1.0));
+    0.5 * ((pi.0 - p.0).hypot(pi.1 - p.1) + (pj.0 - p.0).hypot(pj.1 - p.1))
+}
+
+/// The thesis's method: its fixed frequency search (0.16–0.24 cycles/pixel), centroid
+/// centres, no lattice smoothing or completion, 3 x 3 window values,
 /// high-pixels keeping half their value on textured scenes.
 fn thesis_config(textured: bool) -> ProcamConfig {
     let mut c = ProcamConfig::default();
+    c.locate.frequency = FrequencySearch::Fixed;
     c.locate.centre = CentreMethod::Centroid;
     c.lattice.smoothing_radius = 0;
     c.lattice.fill_passes = 0;
@@ -251,13 +276,15 @@ pub fn tables(gen_dir: &Path) -> Result<(String, Vec<Figure>), String> {
          **Localisation**: true centres at least {BORDER} px inside the image are scored; a located centre within {MATCH_RADIUS} px \
          of a true one matches it. Detection: matched / true. RMSE: camera pixels over the matched pairs. Index: share of matched \
          centres whose lattice index differs from the projector's by the common offset (1 = every index right). \"thesis\": centroid of \
-         the high-pixels (section 5.3.1); \"procam\": the default — phase-plane centre and local affine smoothing of the lattice.\n\n\
+         the high-pixels (section 5.3.1) with its fixed search of 0.16–0.24 cycles/pixel; \"procam\": the default — lattice \
+         frequency from the spectrum, phase-plane centre, local affine smoothing of the lattice and its completion \
+         through projected pixels too dark to see (\"filled\": centres placed there).\n\n\
          **Restoration**: RMSE (0..255) against the eq 5.2 capture over the whole image. \"captured\": the capture itself; \"low-pass\": \
          a Gaussian of {LOW_PASS_PERIODS} lattice periods; \"thesis\": 3 x 3 mean at each centroid, cells filled (textured scene: \
          high-pixels keep half their value); \"procam\": the default — cell values from the fit of the re-formation model, albedo \
          restored; \"K=2\": procam's projector virtualisation (scored against the same native-resolution target, so it shows what \
          the smoother cells cost or gain there). Fitted footprint: fill factor and blur (lattice periods) of the model fit; the truth's \
-         blur is the projector blur with the camera pixel's integration, sqrt(b² + 1/12) / pitch.\n\n",
+         blur is the projector and camera blur with the camera pixel's integration, sqrt(b_p² + b_c² + 1/12) / pitch (pitch at the image centre).\n\n",
         manifest.camera.1, manifest.camera.0, DISPLAY.1, DISPLAY.0
     );
     md += "| case | set-up | true centres | detection thesis / procam (filled) | centre RMSE px thesis / procam | index | ε captured | ε low-pass | ε thesis | ε procam | ε K=2 | footprint fill, blur (true) |\n";
@@ -284,7 +311,8 @@ pub fn tables(gen_dir: &Path) -> Result<(String, Vec<Figure>), String> {
         let fp = ours
             .footprint
             .map_or("–".to_string(), |f| format!("{:.2}, {:.3}", f.fill, f.blur));
-        let true_blur = (case.projector_blur.powi(2) + case.camera_blur.powi(2) + 1.0 / 12.0).sqrt() / PITCH;
+        let true_blur =
+            (case.projector_blur.powi(2) + case.camera_blur.powi(2) + 1.0 / 12.0).sqrt() / case.pitch;
         let _ = writeln!(
             md,
             "| {} | {} | {} | {:.3} / {:.3} ({}) | {:.3} / {:.3} | {:.3} | {e_cap:.2} | {e_low:.2} | {e_thesis:.2} | {e_ours:.2} | {e_virt:.2} | {fp} ({:.2}, {true_blur:.3}) |",

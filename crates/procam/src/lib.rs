@@ -25,9 +25,12 @@
 //! [`pipeline::restore_capture`] (and its colour form) runs the chain. No
 //! projector-camera calibration is needed: everything comes from the one image.
 //! Measured on simulated captures (`cargo xtask tables`, `docs/results/procam.md`):
-//! centres within 0.06–0.10 px RMS (the thesis's centroid: 0.20–0.30), every
-//! projected pixel found, restoration error 0.15–0.37 of the capture's and about half
-//! the thesis method's.
+//! centres within 0.07–0.10 px RMS at 5 camera pixels per projector pixel and 0.12 px
+//! at 8 (the thesis's centroid: 0.20–0.30), every projected pixel found (the thesis's
+//! method misses the dark ones: 4–17 %), restoration error 0.11–0.36 of the capture's
+//! and 0.12–0.71 of the thesis method's. The lattice frequency is detected from the
+//! spectrum ([`spectrum`]), so any scale from about 2.5 to 25 camera pixels per
+//! projector pixel is handled; the thesis's search covers 4–6.
 //!
 //! ```
 //! use procam::reformation::{ReformationConfig, simulate};
@@ -57,6 +60,7 @@ pub mod locate;
 pub mod pipeline;
 pub mod reformation;
 pub mod restore;
+pub mod spectrum;
 
 #[cfg(test)]
 mod tests;

@@ -7,7 +7,8 @@
 //!
 //! 1. **Orientation and frequency** per block, from even-symmetric Gabor filters at 8
 //!    directions and 3 frequencies, refined on a fine frequency grid
-//!    ([`localphase::orientation`], the thesis's settings).
+//!    ([`localphase::orientation`], the thesis's settings, scaled by default to the
+//!    lattice frequency detected in the spectrum: [`FrequencySearch`]).
 //! 2. **Local phase** (eq 5.4) of each block under the two complex Gabor filters tuned
 //!    to its two line sets: `phi_a(x) = arg[i * g(f_a, theta_a)](x)`, `a = 1, 2`. A
 //!    pixel is a *high-pixel* where both phases lie in `[-pi/2, pi/2]` (intensity peaks
@@ -39,6 +40,7 @@ use rayon::prelude::*;
 
 use crate::contrast::{ContrastConfig, normalize_contrast};
 use crate::error::{Error, Result, positive, validate_image};
+use crate::spectrum::{SpectrumConfig, lattice_frequency};
 
 /// How the centre-high-pixel of a set of high-pixels is computed.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -50,14 +52,56 @@ pub enum CentreMethod {
     PhasePlane,
 }
 
+/// Which lattice frequencies [`locate`] searches.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum FrequencySearch {
+    /// Detect the lattice frequency `f0` from the capture's spectrum
+    /// ([`crate::spectrum`]) and scale the thesis's search to it (default): coarse
+    /// frequencies `f0 x {0.85, 1, 1.15}`, fine ones `f0 x 0.8 ... 1.2` in steps of
+    /// `0.05 f0`, filter envelope `1.2 / f0` pixels, blocks of `max(32, 6 / f0)` pixels
+    /// and a contrast window of about two periods. At `f0` = 0.2 cycles/pixel these are
+    /// exactly the thesis's settings.
+    Auto(SpectrumConfig),
+    /// Use [`LocateConfig::contrast`] and [`LocateConfig::orientation`] as given (their
+    /// defaults: the thesis's 0.16–0.24 cycles/pixel, 4–6 camera pixels per projector
+    /// pixel).
+    Fixed,
+}
+
+impl Default for FrequencySearch {
+    fn default() -> Self {
+        FrequencySearch::Auto(SpectrumConfig::default())
+    }
+}
+
+/// Coarse frequencies of the automatic search, relative to the detected `f0`.
+const AUTO_COARSE: [f64; 3] = [0.85, 1.0, 1.15];
+/// Fine frequencies of the automatic search: `f0 (1 + k AUTO_FINE_STEP)`, `|k| <= AUTO_FINE_STEPS`.
+const AUTO_FINE_STEP: f64 = 0.05;
+const AUTO_FINE_STEPS: i32 = 4;
+/// Filter envelope, periods (6 px at 0.2 cycles/pixel, the thesis's setting).
+const AUTO_SIGMA_PERIODS: f64 = 1.2;
+/// Blocks span at least this many periods, and at least the thesis's 32 pixels.
+const AUTO_BLOCK_PERIODS: f64 = 6.0;
+const MIN_BLOCK: usize = 32;
+/// The contrast window spans about this many periods (11 px at 0.2 cycles/pixel).
+const AUTO_CONTRAST_PERIODS: f64 = 2.0;
+/// Highest frequency a filter is tuned to, cycles/pixel (below Nyquist).
+const MAX_FILTER_FREQUENCY: f64 = 0.49;
+
 /// Parameters of [`locate`].
 #[derive(Debug, Clone, PartialEq)]
 pub struct LocateConfig {
-    /// Local contrast normalisation (eq 5.3).
+    /// Which lattice frequencies are searched. Default: detected from the spectrum.
+    pub frequency: FrequencySearch,
+    /// Local contrast normalisation (eq 5.3); with [`FrequencySearch::Auto`] its window
+    /// follows the detected period.
     pub contrast: ContrastConfig,
     /// Block-wise orientation and frequency estimation; its defaults are the thesis's
     /// (blocks of 32 pixels, 8 directions, 0.17 / 0.2 / 0.23 cycles/pixel refined over
-    /// 0.16–0.24): lattices of about 4–6 camera pixels per projector pixel.
+    /// 0.16–0.24): lattices of about 4–6 camera pixels per projector pixel. With
+    /// [`FrequencySearch::Auto`] the frequencies, envelope and block size follow the
+    /// detected period; the directions and their separation are used as given.
     pub orientation: OrientationOptions,
     /// Envelope standard deviation of the phase filters, in periods of the block's
     /// line set (`> 0`). Default 1: a few periods of support, narrow enough to follow
@@ -85,6 +129,7 @@ pub struct LocateConfig {
 impl Default for LocateConfig {
     fn default() -> Self {
         Self {
+            frequency: FrequencySearch::default(),
             contrast: ContrastConfig::default(),
             orientation: OrientationOptions::default(),
             phase_sigma: 1.0,
@@ -98,6 +143,34 @@ impl Default for LocateConfig {
 }
 
 impl LocateConfig {
+    /// The contrast and orientation settings for `captured`: as given, or scaled to
+    /// the detected lattice frequency.
+    fn search(&self, captured: ArrayView2<'_, f32>) -> Result<(ContrastConfig, OrientationOptions)> {
+        let FrequencySearch::Auto(spectrum) = &self.frequency else {
+            return Ok((self.contrast, self.orientation.clone()));
+        };
+        let mean = captured.mean().unwrap_or(0.0);
+        let f0 = lattice_frequency(captured.mapv(|v| v - mean).view(), spectrum)?;
+        let cycles = |f: f64| 2.0 * std::f64::consts::PI * f.min(MAX_FILTER_FREQUENCY);
+        let period = 1.0 / f0;
+        let window = 2 * (0.5 * AUTO_CONTRAST_PERIODS * period).round() as usize + 1;
+        Ok((
+            ContrastConfig {
+                window,
+                ..self.contrast
+            },
+            OrientationOptions {
+                block_size: ((AUTO_BLOCK_PERIODS * period).ceil() as usize).max(MIN_BLOCK),
+                coarse_omegas: AUTO_COARSE.iter().map(|r| cycles(r * f0)).collect(),
+                fine_omegas: (-AUTO_FINE_STEPS..=AUTO_FINE_STEPS)
+                    .map(|k| cycles(f0 * (1.0 + k as f64 * AUTO_FINE_STEP)))
+                    .collect(),
+                sigma: AUTO_SIGMA_PERIODS * period,
+                ..self.orientation.clone()
+            },
+        ))
+    }
+
     fn validate(&self) -> Result<()> {
         positive("phase_sigma", self.phase_sigma)?;
         if !(self.high_phase > 0.0 && self.high_phase < std::f64::consts::PI) {
@@ -302,8 +375,9 @@ const AMPLITUDE_REFERENCE_QUANTILE: f64 = 0.9;
 pub fn locate(captured: ArrayView2<'_, f32>, config: &LocateConfig) -> Result<Localisation> {
     validate_image(captured, "captured image")?;
     config.validate()?;
-    let normalized = normalize_contrast(captured, &config.contrast)?;
-    let map = estimate_orientation(normalized.view(), &config.orientation)?;
+    let (contrast, orientation) = config.search(captured)?;
+    let normalized = normalize_contrast(captured, &contrast)?;
+    let map = estimate_orientation(normalized.view(), &orientation)?;
     let block_lines: Vec<LineSets> = map.blocks.iter().map(LineSets::from_block).collect();
     let responses: Vec<[Array2<Complex32>; 2]> = map
         .blocks
@@ -338,7 +412,7 @@ pub fn locate(captured: ArrayView2<'_, f32>, config: &LocateConfig) -> Result<Lo
         a.arg().abs() <= hp && b.arg().abs() <= hp && a.norm() >= floor1 && b.norm() >= floor2
     });
 
-    let bs = config.orientation.block_size;
+    let bs = orientation.block_size;
     let lines_of = |y: usize, x: usize| block_lines[(y / bs) * map.blocks_x + x / bs];
     let pixels = components(&high)
         .into_iter()

@@ -307,3 +307,40 @@ fn accuracy_ignores_the_index_offset() {
     );
     assert!(centre_accuracy(&found, &truth, (60, 60), 0.0, 0.0).is_err());
 }
+
+#[test]
+fn other_lattice_scales_are_found_from_the_spectrum() {
+    for pitch in [3.5, 9.0] {
+        let cfg = ReformationConfig {
+            projector_to_camera: Transform::affine(pitch, -0.1 * pitch, 0.1 * pitch, pitch, 5.3, 4.1),
+            ..Default::default()
+        };
+        let (rows, cols) = ((240.0 / pitch) as usize + 2, (320.0 / pitch) as usize + 2);
+        let cap = simulate(display(rows, cols).view(), None, &cfg).unwrap();
+        let out = restore_capture(cap.captured.view(), &ProcamConfig::default()).unwrap();
+        let acc = accuracy(&out.lattice.centres, &cap, &cfg);
+        // the error scales with the lattice: a fortieth of a period
+        assert!(
+            acc.detection_rate() > 0.98 && acc.rmse < 0.025 * pitch && acc.index_consistency > 0.99,
+            "pitch {pitch}: {acc:?}"
+        );
+        assert!(
+            (out.lattice.period - pitch * 1.005).abs() < 0.05 * pitch,
+            "pitch {pitch}: period {}",
+            out.lattice.period
+        );
+        assert!(
+            err(&out.image, &cap.ideal) < 0.4 * err(&cap.captured, &cap.ideal),
+            "pitch {pitch}"
+        );
+        // the thesis's fixed search (4-6 px per projector pixel) does not see the 9 px lattice
+        if pitch > 8.0 {
+            let mut fixed = ProcamConfig::default();
+            fixed.locate.frequency = crate::locate::FrequencySearch::Fixed;
+            let found = restore_capture(cap.captured.view(), &fixed)
+                .map(|o| accuracy(&o.lattice.centres, &cap, &cfg).detection_rate())
+                .unwrap_or(0.0);
+            assert!(found < 0.9, "fixed search found {found}");
+        }
+    }
+}
