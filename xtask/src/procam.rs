@@ -113,6 +113,13 @@ fn cases() -> Vec<Case> {
             cfg: with(&|c| c.projector_to_camera = tilt),
         },
         Case {
+            name: "curved",
+            what: "curved screen (radial, pitch +20 % to the corners; ch 5.5.3's 3D objects)",
+            scene: Scene::Mixed,
+            textured: false,
+            cfg: with(&|c| c.distortion = 0.2),
+        },
+        Case {
             name: "coarse",
             what: "closer camera: 8 px per projector pixel, rotated 0.3 rad",
             scene: Scene::Mixed,

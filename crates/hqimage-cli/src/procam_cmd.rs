@@ -7,7 +7,8 @@
 //! projector pixels and without defocus (`--values model`, the default: a fit of the
 //! re-formation model; `--values window`: the thesis's 3 x 3 mean at each centre).
 //! `--texture T` keeps that share of the scene's own texture (default 1; 0 for a
-//! uniform screen). `--virtualize K` simulates a projector with `K x K` pixels per
+//! uniform screen). `--curved` follows a lattice on a curved surface with local
+//! quadratic instead of affine fits. `--virtualize K` simulates a projector with `K x K` pixels per
 //! pixel. `--centers CENTERS.csv` writes the located centre-high-pixels, header
 //! `x,y,i,j`: camera pixel coordinates (origin at the centre of the top-left pixel)
 //! and the lattice index, `i` along the line set nearer the x axis, `j` along the
@@ -59,6 +60,10 @@ pub struct ProcamArgs {
     /// Share of the scene's texture kept, 0..1 (0: a uniform screen).
     #[arg(long, default_value_t = 1.0)]
     pub texture: f32,
+    /// The projection falls on a curved surface (or through a wide-angle lens): follow
+    /// the lattice with local quadratic instead of affine fits.
+    #[arg(long)]
+    pub curved: bool,
     /// Print one JSON object on stdout.
     #[arg(long)]
     pub json: bool,
@@ -118,6 +123,7 @@ pub fn run(args: &ProcamArgs) -> CliResult<()> {
     let mut cfg = ProcamConfig::default();
     cfg.restore.virtualize = args.virtualize;
     cfg.restore.texture = args.texture;
+    cfg.lattice.quadratic_smoothing = args.curved;
     if args.values == Values::Window {
         cfg.restore.values = CellValues::CentreWindow { radius: 1 };
     }

@@ -160,13 +160,14 @@ fn profile(t: f64, fp: Footprint) -> f64 {
     0.5 * (erf((t + 0.5 * fp.fill) * k) - erf((t - 0.5 * fp.fill) * k))
 }
 
-/// One modelled pixel: its value, the cells of its 5 x 5 neighbourhood (local unknown
-/// ids, `u32::MAX` where the cell is not indexed) and the separable weights.
+/// One modelled pixel: its value, its own cell (in [`Problem::ids`]) and the separable
+/// weights of its 5 x 5 neighbourhood. 56 bytes, so a large capture stays affordable.
 struct Term {
     y: f32,
     /// Offset of the pixel from its own cell's centre, lattice units.
     offset: [f32; 2],
-    cells: [u32; TAPS * TAPS],
+    /// Index of the own cell in [`Problem::ids`].
+    base: u32,
     wu: [f32; TAPS],
     wv: [f32; TAPS],
 }
@@ -178,6 +179,11 @@ struct Problem {
     cells: Vec<usize>,
     /// Neighbour pairs (local ids) of the smoothness term.
     pairs: Vec<(u32, u32)>,
+    /// Local unknown id of each lattice index in the box around the region's cells
+    /// (row-major, `u32::MAX`: no indexed centre).
+    ids: Vec<u32>,
+    /// Offsets in `ids` of the 5 x 5 neighbourhood, tap `dj * TAPS + di`.
+    taps: [isize; TAPS * TAPS],
 }
 
 /// Builds the problem over the pixels of `region` (`[y0, y1) x [x0, x1)`) whose own cell
@@ -190,64 +196,99 @@ fn build(
     region: (usize, usize, usize, usize),
 ) -> Problem {
     let (y0, y1, x0, x1) = region;
-    // lattice position -> local unknown id
-    let mut local = vec![u32::MAX; lattice.centres.len()];
+    let own = |y: usize, x: usize| -> Option<(f32, f32, i64, i64)> {
+        let [u, v] = *coords.get([y, x])?;
+        if !u.is_finite() {
+            return None;
+        }
+        let (ci, cj) = (u.round() as i64, v.round() as i64);
+        lattice.position(ci, cj).map(|_| (u, v, ci, cj))
+    };
+    // the box of lattice indices the region's pixels reach
+    let (mut lo, mut hi) = ((i64::MAX, i64::MAX), (i64::MIN, i64::MIN));
+    for y in y0..y1 {
+        for x in x0..x1 {
+            if let Some((_, _, ci, cj)) = own(y, x) {
+                lo = (lo.0.min(ci), lo.1.min(cj));
+                hi = (hi.0.max(ci), hi.1.max(cj));
+            }
+        }
+    }
+    let (bi, bj) = (lo.0 - REACH, lo.1 - REACH);
+    let bw = (hi.0 - lo.0 + 1 + 2 * REACH).max(0) as usize;
+    let bh = (hi.1 - lo.1 + 1 + 2 * REACH).max(0) as usize;
+    let mut ids = vec![u32::MAX; bw * bh];
     let mut cells = Vec::new();
+    for (k, id) in ids.iter_mut().enumerate() {
+        let (i, j) = (bi + (k % bw) as i64, bj + (k / bw) as i64);
+        if let Some(pos) = lattice.position(i, j) {
+            *id = cells.len() as u32;
+            cells.push(pos);
+        }
+    }
+    let mut taps = [0isize; TAPS * TAPS];
+    for (k, t) in taps.iter_mut().enumerate() {
+        let (di, dj) = (
+            (k % TAPS) as isize - REACH as isize,
+            (k / TAPS) as isize - REACH as isize,
+        );
+        *t = dj * bw as isize + di;
+    }
     let mut terms = Vec::new();
     for y in y0..y1 {
         for x in x0..x1 {
-            let [u, v] = coords[[y, x]];
-            if !u.is_finite() {
-                continue;
+            if let Some((u, v, ci, cj)) = own(y, x) {
+                terms.push(Term {
+                    y: img[[y, x]],
+                    offset: [u - ci as f32, v - cj as f32],
+                    base: ((cj - bj) as usize * bw + (ci - bi) as usize) as u32,
+                    wu: [0.0; TAPS],
+                    wv: [0.0; TAPS],
+                });
             }
-            let (ci, cj) = (u.round() as i64, v.round() as i64);
-            if lattice.position(ci, cj).is_none() {
-                continue;
-            }
-            let mut t = Term {
-                y: img[[y, x]],
-                offset: [u - ci as f32, v - cj as f32],
-                cells: [u32::MAX; TAPS * TAPS],
-                wu: [0.0; TAPS],
-                wv: [0.0; TAPS],
-            };
-            for dj in 0..TAPS {
-                for di in 0..TAPS {
-                    let (i, j) = (ci + di as i64 - REACH, cj + dj as i64 - REACH);
-                    if let Some(slot) = lattice
-                        .position(i, j)
-                        .and_then(|pos| local.get_mut(pos).map(|s| (pos, s)))
-                    {
-                        let (pos, id) = slot;
-                        if *id == u32::MAX {
-                            cells.push(pos);
-                            *id = (cells.len() - 1) as u32;
-                        }
-                        t.cells[dj * TAPS + di] = *id;
-                    }
-                }
-            }
-            terms.push(t);
         }
     }
+    let local = |i: i64, j: i64| -> Option<u32> {
+        if i < bi || j < bj || i >= bi + bw as i64 {
+            return None;
+        }
+        ids.get(((j - bj) as usize) * bw + (i - bi) as usize)
+            .copied()
+            .filter(|&id| id != u32::MAX)
+    };
     let mut pairs = Vec::new();
     for (id, &pos) in cells.iter().enumerate() {
         if let Some(c) = lattice.centres.get(pos) {
             for (di, dj) in [(1, 0), (0, 1)] {
-                if let Some(&n) = lattice.position(c.i + di, c.j + dj).and_then(|p| local.get(p))
-                    && n != u32::MAX
-                {
+                if let Some(n) = local(c.i + di, c.j + dj) {
                     pairs.push((id as u32, n));
                 }
             }
         }
     }
-    let mut p = Problem { terms, cells, pairs };
+    let mut p = Problem {
+        terms,
+        cells,
+        pairs,
+        ids,
+        taps,
+    };
     p.set_footprint(fp);
     p
 }
 
 impl Problem {
+    /// Local unknown id of tap `k` of a pixel (`u32::MAX`: no indexed centre).
+    #[inline]
+    fn id(&self, t: &Term, k: usize) -> u32 {
+        let at = t.base as isize + self.taps[k];
+        usize::try_from(at)
+            .ok()
+            .and_then(|a| self.ids.get(a))
+            .copied()
+            .unwrap_or(u32::MAX)
+    }
+
     /// Recomputes the separable weights for footprint `fp` (the cells stay).
     fn set_footprint(&mut self, fp: Footprint) {
         self.terms.par_iter_mut().for_each(|t| {
@@ -270,7 +311,7 @@ impl Problem {
         for dj in 0..TAPS {
             let mut row = 0.0;
             for di in 0..TAPS {
-                let id = t.cells[dj * TAPS + di];
+                let id = self.id(t, dj * TAPS + di);
                 if id != u32::MAX {
                     row += t.wu[di] as f64 * x[id as usize];
                 }
@@ -303,7 +344,7 @@ impl Problem {
                     out[n - 1] += r;
                     for dj in 0..TAPS {
                         for di in 0..TAPS {
-                            let id = t.cells[dj * TAPS + di];
+                            let id = self.id(t, dj * TAPS + di);
                             if id != u32::MAX {
                                 out[id as usize] += r * (t.wu[di] * t.wv[dj]) as f64;
                             }
@@ -329,7 +370,7 @@ impl Problem {
             d[n - 1] += 1.0;
             for dj in 0..TAPS {
                 for di in 0..TAPS {
-                    let id = t.cells[dj * TAPS + di];
+                    let id = self.id(t, dj * TAPS + di);
                     if id != u32::MAX {
                         d[id as usize] += ((t.wu[di] * t.wv[dj]) as f64).powi(2);
                     }
@@ -420,7 +461,7 @@ impl Problem {
         let mut x = vec![0.0f64; n];
         let centre = (REACH as usize) * TAPS + REACH as usize;
         for t in &self.terms {
-            let id = t.cells[centre];
+            let id = self.id(t, centre);
             if id != u32::MAX {
                 x[id as usize] = x[id as usize].max(t.y as f64);
             }

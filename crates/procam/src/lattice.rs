@@ -52,12 +52,18 @@ pub struct LatticeConfig {
     pub tolerance: f64,
     /// Radius `R` of the index neighbourhood each centre is smoothed over (0: the
     /// centres as located). Default 2: each centre becomes the value at its own index
-    /// of an affine map fitted by least squares to the `(2R + 1)²` centres around it
+    /// of an affine map (see [`LatticeConfig::quadratic_smoothing`]) fitted by least
+    /// squares to the `(2R + 1)²` centres around it
     /// (those farther than [`LatticeConfig::outlier`] from the first fit left out of a
-    /// second). A projected lattice is locally affine on any smooth surface, so this
+    /// second). A projected lattice is locally smooth on any smooth surface, so this
     /// averages out the random part of the localisation error; centres with fewer than
     /// six neighbours keep their located position.
     pub smoothing_radius: usize,
+    /// Fit a quadratic instead of an affine map where the whole `(2R + 1)²`
+    /// neighbourhood is indexed. Default false. A quadratic follows a curved surface
+    /// (`cargo xtask tables`, case `curved`: 0.121 -> 0.098 px RMS) but averages less
+    /// noise out on planar ones (case `focus`: 0.073 -> 0.082 px).
+    pub quadratic_smoothing: bool,
     /// Distance from the first local fit beyond which a centre is left out of its
     /// neighbours' second fit, camera pixels (`> 0`). Default 0.5: a depth edge or a
     /// misplaced centre, not localisation noise.
@@ -77,6 +83,7 @@ impl Default for LatticeConfig {
             search_periods: 2.5,
             tolerance: 0.3,
             smoothing_radius: 2,
+            quadratic_smoothing: false,
             outlier: 0.5,
             fill_passes: 8,
         }
@@ -381,58 +388,76 @@ pub fn index_lattice(loc: &Localisation, config: &LatticeConfig) -> Result<Latti
 /// Fewest neighbours of a local affine fit (twice its three parameters per coordinate).
 const MIN_FIT_POINTS: usize = 6;
 
-/// Least-squares affine fit `x ≈ p0 + p1 a + p2 b` over `(a, b, x, y)`, evaluated at
-/// `(0, 0)`, with the residual of each point; `None` if singular.
-fn affine_at_origin(points: &[(f64, f64, f64, f64)]) -> Option<((f64, f64), Vec<f64>)> {
-    let mut m = [[0.0f64; 3]; 3];
-    let (mut rx, mut ry) = ([0.0f64; 3], [0.0f64; 3]);
+/// Least-squares polynomial fit of `(x, y)` over lattice offsets `(a, b)` — affine
+/// (`1, a, b`) or, with `quadratic`, also `a², ab, b²` — evaluated at `(0, 0)`, with the
+/// residual of each point; `None` if singular.
+fn fit_at_origin(points: &[(f64, f64, f64, f64)], quadratic: bool) -> Option<((f64, f64), Vec<f64>)> {
+    let n = if quadratic { 6 } else { 3 };
+    let basis = |a: f64, b: f64| [1.0, a, b, a * a, a * b, b * b];
+    let mut m = [[0.0f64; 6]; 6];
+    let (mut rx, mut ry) = ([0.0f64; 6], [0.0f64; 6]);
     for &(a, b, x, y) in points {
-        let basis = [1.0, a, b];
-        for r in 0..3 {
-            for c in 0..3 {
-                m[r][c] += basis[r] * basis[c];
+        let f = basis(a, b);
+        for r in 0..n {
+            for c in 0..n {
+                m[r][c] += f[r] * f[c];
             }
-            rx[r] += basis[r] * x;
-            ry[r] += basis[r] * y;
+            rx[r] += f[r] * x;
+            ry[r] += f[r] * y;
         }
     }
-    let px = solve3(&m, &rx)?;
-    let py = solve3(&m, &ry)?;
+    let px = solve(m, rx, n)?;
+    let py = solve(m, ry, n)?;
+    let eval =
+        |p: &[f64; 6], a: f64, b: f64| basis(a, b).iter().zip(p).take(n).map(|(f, c)| f * c).sum::<f64>();
     let res = points
         .iter()
-        .map(|&(a, b, x, y)| (px[0] + px[1] * a + px[2] * b - x).hypot(py[0] + py[1] * a + py[2] * b - y))
+        .map(|&(a, b, x, y)| (eval(&px, a, b) - x).hypot(eval(&py, a, b) - y))
         .collect();
     Some(((px[0], py[0]), res))
 }
 
-/// Solves a 3x3 system by Cramer's rule; `None` if (near) singular.
-fn solve3(m: &[[f64; 3]; 3], r: &[f64; 3]) -> Option<[f64; 3]> {
-    let det3 = |a: &[[f64; 3]; 3]| {
-        a[0][0] * (a[1][1] * a[2][2] - a[1][2] * a[2][1]) - a[0][1] * (a[1][0] * a[2][2] - a[1][2] * a[2][0])
-            + a[0][2] * (a[1][0] * a[2][1] - a[1][1] * a[2][0])
-    };
-    let d = det3(m);
-    if !d.is_finite() || d.abs() < 1e-9 {
-        return None;
-    }
-    let mut out = [0.0; 3];
-    for (k, o) in out.iter_mut().enumerate() {
-        let mut a = *m;
-        for (row, &v) in a.iter_mut().zip(r) {
-            row[k] = v;
+/// Solves the leading `n x n` block of `m x = r` by Gaussian elimination with partial
+/// pivoting; `None` if (near) singular.
+fn solve(mut m: [[f64; 6]; 6], mut r: [f64; 6], n: usize) -> Option<[f64; 6]> {
+    for col in 0..n {
+        let piv = (col..n).max_by(|&a, &b| m[a][col].abs().total_cmp(&m[b][col].abs()))?;
+        if !m[piv][col].is_finite() || m[piv][col].abs() < SINGULAR_PIVOT {
+            return None;
         }
-        *o = det3(&a) / d;
+        m.swap(col, piv);
+        r.swap(col, piv);
+        let (pivot, pivot_r) = (m[col], r[col]);
+        for row in col + 1..n {
+            let f = m[row][col] / pivot[col];
+            for (v, p) in m[row].iter_mut().zip(pivot).take(n).skip(col) {
+                *v -= f * p;
+            }
+            r[row] -= f * pivot_r;
+        }
     }
-    Some(out)
+    let mut x = [0.0; 6];
+    for row in (0..n).rev() {
+        let s: f64 = (row + 1..n).map(|c| m[row][c] * x[c]).sum();
+        x[row] = (r[row] - s) / m[row][row];
+    }
+    Some(x)
 }
 
-/// Each centre replaced by its local affine fit (see [`LatticeConfig::smoothing_radius`]).
+/// Pivot below which the normal equations of a local fit count as singular (their
+/// entries are counts and squared offsets of order 1–100).
+const SINGULAR_PIVOT: f64 = 1e-9;
+
+/// Each centre replaced by its local fit (see [`LatticeConfig::smoothing_radius`]):
+/// affine, or quadratic where asked and the whole neighbourhood is indexed.
 fn smoothed(
     centres: &[Centre],
     by_index: &HashMap<(i64, i64), usize>,
     config: &LatticeConfig,
 ) -> Vec<Centre> {
     let r = config.smoothing_radius as i64;
+    let full = ((2 * r + 1) * (2 * r + 1)) as usize;
+    let quadratic = |n: usize| config.quadratic_smoothing && n >= full.max(2 * MIN_FIT_POINTS);
     centres
         .iter()
         .map(|c| {
@@ -447,7 +472,7 @@ fn smoothed(
             if pts.len() < MIN_FIT_POINTS {
                 return *c;
             }
-            let Some((_, res)) = affine_at_origin(&pts) else {
+            let Some((_, res)) = fit_at_origin(&pts, quadratic(pts.len())) else {
                 return *c;
             };
             let kept: Vec<_> = pts
@@ -457,7 +482,7 @@ fn smoothed(
                 .map(|(p, _)| *p)
                 .collect();
             match (kept.len() >= MIN_FIT_POINTS)
-                .then(|| affine_at_origin(&kept))
+                .then(|| fit_at_origin(&kept, quadratic(kept.len())))
                 .flatten()
             {
                 Some(((x, y), _)) => Centre { x, y, ..*c },
@@ -508,7 +533,7 @@ fn complete(
             if pts.len() < MIN_FIT_POINTS {
                 continue;
             }
-            if let Some(((x, y), _)) = affine_at_origin(&pts)
+            if let Some(((x, y), _)) = fit_at_origin(&pts, false)
                 && inside(x, y)
             {
                 added.push(Centre { x, y, i, j });

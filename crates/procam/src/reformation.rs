@@ -34,6 +34,11 @@ pub struct ReformationConfig {
     /// Projector pixel coordinates `(i, j)` -> camera pixel coordinates. Default: 5
     /// camera pixels per projector pixel, rotated by 0.1 rad, offset by (7.3, 4.6).
     pub projector_to_camera: Transform,
+    /// Radial distortion `k` of the camera (or of a curved screen) about the image
+    /// centre: the screen point that [`ReformationConfig::projector_to_camera`] puts at
+    /// `x` is seen at `c + (x - c)(1 + k r²)`, `r = |x - c|` over the half-diagonal.
+    /// `|k| < 0.5`. Default 0.
+    pub distortion: f64,
     /// Fraction of a projector pixel's side that emits light, in `(0, 1]` (1: no gaps).
     /// Default 0.7.
     pub fill_factor: f64,
@@ -63,6 +68,7 @@ impl Default for ReformationConfig {
         Self {
             camera_dim: (240, 320),
             projector_to_camera: Transform::affine(pitch * c, -pitch * s, pitch * s, pitch * c, 7.3, 4.6),
+            distortion: 0.0,
             fill_factor: 0.7,
             projector_blur: 0.5,
             camera_blur: 0.0,
@@ -88,12 +94,61 @@ pub struct Capture {
     pub centres: Vec<Centre>,
 }
 
+/// The radial distortion of [`ReformationConfig::distortion`] on a camera image.
+#[derive(Debug, Clone, Copy)]
+struct Radial {
+    k: f64,
+    cx: f64,
+    cy: f64,
+    inv_r2: f64,
+}
+
+/// Fixed-point iterations that undo the distortion (it is a contraction for `|k| < 0.5`).
+const UNDISTORT_ITERATIONS: usize = 20;
+
+impl Radial {
+    fn new(k: f64, dim: (usize, usize)) -> Self {
+        let (cx, cy) = (0.5 * (dim.1 as f64 - 1.0), 0.5 * (dim.0 as f64 - 1.0));
+        Self {
+            k,
+            cx,
+            cy,
+            inv_r2: 1.0 / (cx * cx + cy * cy).max(1.0),
+        }
+    }
+
+    fn factor(&self, x: f64, y: f64) -> f64 {
+        1.0 + self.k * ((x - self.cx).powi(2) + (y - self.cy).powi(2)) * self.inv_r2
+    }
+
+    /// Where the screen point at undistorted `(x, y)` is seen.
+    fn distort(&self, x: f64, y: f64) -> (f64, f64) {
+        let f = self.factor(x, y);
+        (self.cx + (x - self.cx) * f, self.cy + (y - self.cy) * f)
+    }
+
+    /// The undistorted point seen at `(x, y)`.
+    fn undistort(&self, x: f64, y: f64) -> (f64, f64) {
+        if self.k == 0.0 {
+            return (x, y);
+        }
+        let (mut u, mut v) = (x, y);
+        for _ in 0..UNDISTORT_ITERATIONS {
+            let f = self.factor(u, v);
+            u = self.cx + (x - self.cx) / f;
+            v = self.cy + (y - self.cy) / f;
+        }
+        (u, v)
+    }
+}
+
 /// Irradiance on the camera grid: the mean over `s x s` samples per pixel of the
 /// display value of the projector cell each sample falls in, if it falls in the cell's
 /// lit central `fill` fraction.
 fn irradiance(
     display: ArrayView2<'_, f32>,
     to_projector: &Transform,
+    radial: Radial,
     dim: (usize, usize),
     fill: f64,
     s: usize,
@@ -107,7 +162,8 @@ fn irradiance(
             let py = y as f64 - 0.5 + (sy as f64 + 0.5) / s as f64;
             for sx in 0..s {
                 let px = x as f64 - 0.5 + (sx as f64 + 0.5) / s as f64;
-                let Some((u, w)) = to_projector.try_apply(px, py) else {
+                let (qx, qy) = radial.undistort(px, py);
+                let Some((u, w)) = to_projector.try_apply(qx, qy) else {
                     continue;
                 };
                 let (i, j) = (u.round(), w.round());
@@ -173,7 +229,15 @@ pub fn simulate(
             reason: "must be >= 1",
         });
     }
+    if !(config.distortion.is_finite() && config.distortion.abs() < 0.5) {
+        return Err(Error::InvalidParameter {
+            name: "distortion",
+            value: config.distortion,
+            reason: "must be in (-0.5, 0.5)",
+        });
+    }
     let to_projector = config.projector_to_camera.inverse()?;
+    let radial = Radial::new(config.distortion, dim);
     let s = config.supersampling;
 
     let radiance = |mut e: Image| -> Image {
@@ -193,7 +257,7 @@ pub fn simulate(
     };
 
     let lit = blur(
-        irradiance(display, &to_projector, dim, config.fill_factor, s),
+        irradiance(display, &to_projector, radial, dim, config.fill_factor, s),
         config.projector_blur,
     )?;
     let seen = blur(radiance(lit), config.camera_blur)?;
@@ -203,12 +267,15 @@ pub fn simulate(
     } else {
         noisy
     };
-    let ideal = radiance(irradiance(display, &to_projector, dim, 1.0, s));
+    let ideal = radiance(irradiance(display, &to_projector, radial, dim, 1.0, s));
 
     let (h, w) = (dim.0 as f64, dim.1 as f64);
     let mut centres = Vec::new();
     for ((j, i), _) in display.indexed_iter() {
-        if let Some((x, y)) = config.projector_to_camera.try_apply(i as f64, j as f64)
+        if let Some((x, y)) = config
+            .projector_to_camera
+            .try_apply(i as f64, j as f64)
+            .map(|(x, y)| radial.distort(x, y))
             && (-0.5..w - 0.5).contains(&x)
             && (-0.5..h - 0.5).contains(&y)
         {

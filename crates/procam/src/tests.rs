@@ -344,3 +344,28 @@ fn other_lattice_scales_are_found_from_the_spectrum() {
         }
     }
 }
+
+#[test]
+fn quadratic_smoothing_follows_a_curved_screen() {
+    let cfg = ReformationConfig {
+        distortion: 0.25,
+        camera_dim: (300, 400),
+        ..Default::default()
+    };
+    let cap = simulate(display(70, 90).view(), None, &cfg).unwrap();
+    let run = |quadratic| {
+        let mut pc = ProcamConfig::default();
+        pc.lattice.quadratic_smoothing = quadratic;
+        accuracy(
+            &restore_capture(cap.captured.view(), &pc).unwrap().lattice.centres,
+            &cap,
+            &cfg,
+        )
+        .rmse
+    };
+    let (affine, quadratic) = (run(false), run(true));
+    assert!(
+        quadratic < 0.95 * affine,
+        "quadratic {quadratic} vs affine {affine}"
+    );
+}
