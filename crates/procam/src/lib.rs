@@ -25,10 +25,11 @@
 //! [`pipeline::restore_capture`] (and its colour form) runs the chain. No
 //! projector-camera calibration is needed: everything comes from the one image.
 //! Measured on simulated captures (`cargo xtask tables`, `docs/results/procam.md`):
-//! centres within 0.07–0.10 px RMS at 5 camera pixels per projector pixel and 0.12 px
-//! at 8 (the thesis's centroid: 0.20–0.30), every projected pixel found (the thesis's
-//! method misses the dark ones: 4–17 %), restoration error 0.11–0.36 of the capture's
-//! and 0.12–0.71 of the thesis method's. The lattice frequency is detected from the
+//! centres within 0.07–0.10 px RMS on planar scenes at 5 camera pixels per projector
+//! pixel, 0.12 on a curved screen and 0.13 at 8 px per projector pixel (the thesis's
+//! centroid: 0.20–0.30), every projected pixel found (the thesis's method misses the
+//! dark ones: up to 17 %), restoration error 0.11–0.36 of the capture's and 0.12–0.71
+//! of the thesis method's. The lattice frequency is detected from the
 //! spectrum ([`spectrum`]), so any scale from about 2.5 to 25 camera pixels per
 //! projector pixel is handled; the thesis's search covers 4–6.
 //!
