@@ -16,9 +16,10 @@ use imaging::io::{BitDepth, load_grey, save_grey};
 use imaging::metrics::rmse;
 use imaging::scenes::{Scene, render};
 use procam::accuracy::centre_accuracy;
+use procam::lattice::{LatticeConfig, index_lattice};
 use procam::locate::{CentreMethod, FrequencySearch};
 use procam::reformation::{ReformationConfig, simulate};
-use procam::restore::CellValues;
+use procam::restore::{CellValues, RestoreConfig, restore};
 use procam::{Centre, ProcamConfig, restore_capture};
 use serde::{Deserialize, Serialize};
 
@@ -285,17 +286,18 @@ pub fn tables(gen_dir: &Path) -> Result<(String, Vec<Figure>), String> {
          centres whose lattice index differs from the projector's by the common offset (1 = every index right). \"thesis\": centroid of \
          the high-pixels (section 5.3.1) with its fixed search of 0.16–0.24 cycles/pixel; \"procam\": the default — lattice \
          frequency from the spectrum, phase-plane centre, local affine smoothing of the lattice and its completion \
-         through projected pixels too dark to see (\"filled\": centres placed there).\n\n\
+         through projected pixels too dark to see (\"filled\": centres placed there); \"unsmoothed / quadratic\": procam's centres \
+         without the smoothing and with its quadratic option (`LatticeConfig::quadratic_smoothing`, the CLI's `--curved`).\n\n\
          **Restoration**: RMSE (0..255) against the eq 5.2 capture over the whole image. \"captured\": the capture itself; \"low-pass\": \
          a Gaussian of {LOW_PASS_PERIODS} lattice periods; \"thesis\": 3 x 3 mean at each centroid, cells filled (textured scene: \
          high-pixels keep half their value); \"procam\": the default — cell values from the fit of the re-formation model, albedo \
-         restored; \"K=2\": procam's projector virtualisation (scored against the same native-resolution target, so it shows what \
+         restored; \"texture 0\": the same without the albedo (`RestoreConfig::texture` 0, a uniform screen); \"K=2\": procam's projector virtualisation (scored against the same native-resolution target, so it shows what \
          the smoother cells cost or gain there). Fitted footprint: fill factor and blur (lattice periods) of the model fit; the truth's \
          blur is the projector and camera blur with the camera pixel's integration, sqrt(b_p² + b_c² + 1/12) / pitch (pitch at the image centre).\n\n",
         manifest.camera.1, manifest.camera.0, DISPLAY.1, DISPLAY.0
     );
-    md += "| case | set-up | true centres | detection thesis / procam (filled) | centre RMSE px thesis / procam | index | ε captured | ε low-pass | ε thesis | ε procam | ε K=2 | footprint fill, blur (true) |\n";
-    md += "|---|---|---|---|---|---|---|---|---|---|---|---|\n";
+    md += "| case | set-up | true centres | detection thesis / procam (filled) | centre RMSE px thesis / procam | unsmoothed / quadratic | index | ε captured | ε low-pass | ε thesis | ε procam | ε texture 0 | ε K=2 | footprint fill, blur (true) |\n";
+    md += "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n";
     for case in &manifest.cases {
         let dir = root.join(&case.name);
         let captured = load_grey(dir.join("captured.png")).map_err(err("load captured"))?;
@@ -312,9 +314,35 @@ pub fn tables(gen_dir: &Path) -> Result<(String, Vec<Figure>), String> {
             .map_err(err("accuracy"))?;
         let acc_t = centre_accuracy(&thesis.lattice.centres, &truth, dim, BORDER, MATCH_RADIUS)
             .map_err(err("accuracy"))?;
+        // the lattice options on the same localisation: no smoothing, quadratic smoothing
+        let lattice_rmse = |lc: LatticeConfig| -> Result<f64, String> {
+            let l = index_lattice(&ours.localisation, &lc).map_err(err("lattice"))?;
+            Ok(centre_accuracy(&l.centres, &truth, dim, BORDER, MATCH_RADIUS)
+                .map_err(err("accuracy"))?
+                .rmse)
+        };
+        let raw_rmse = lattice_rmse(LatticeConfig {
+            smoothing_radius: 0,
+            ..Default::default()
+        })?;
+        let quad_rmse = lattice_rmse(LatticeConfig {
+            quadratic_smoothing: true,
+            ..Default::default()
+        })?;
+        let flat_screen = restore(
+            captured.view(),
+            ours.localisation.high.view(),
+            &ours.lattice,
+            &RestoreConfig {
+                texture: 0.0,
+                ..Default::default()
+            },
+        )
+        .map_err(err("restore (texture 0)"))?;
         let e = |a: &Image| rmse(a.view(), ideal.view()).map_err(err("rmse"));
         let (e_cap, e_low) = (e(&captured)?, e(&low_pass(&captured, ours.lattice.period)?)?);
         let (e_thesis, e_ours, e_virt) = (e(&thesis.image)?, e(&ours.image)?, e(&virt.image)?);
+        let e_flat = e(&flat_screen.image)?;
         let fp = ours
             .footprint
             .map_or("–".to_string(), |f| format!("{:.2}, {:.3}", f.fill, f.blur));
@@ -322,7 +350,7 @@ pub fn tables(gen_dir: &Path) -> Result<(String, Vec<Figure>), String> {
             (case.projector_blur.powi(2) + case.camera_blur.powi(2) + 1.0 / 12.0).sqrt() / case.pitch;
         let _ = writeln!(
             md,
-            "| {} | {} | {} | {:.3} / {:.3} ({}) | {:.3} / {:.3} | {:.3} | {e_cap:.2} | {e_low:.2} | {e_thesis:.2} | {e_ours:.2} | {e_virt:.2} | {fp} ({:.2}, {true_blur:.3}) |",
+            "| {} | {} | {} | {:.3} / {:.3} ({}) | {:.3} / {:.3} | {raw_rmse:.3} / {quad_rmse:.3} | {:.3} | {e_cap:.2} | {e_low:.2} | {e_thesis:.2} | {e_ours:.2} | {e_flat:.2} | {e_virt:.2} | {fp} ({:.2}, {true_blur:.3}) |",
             case.name,
             case.what,
             acc.truth,

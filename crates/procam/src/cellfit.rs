@@ -26,7 +26,7 @@ use imaging::Image;
 use ndarray::{Array2, ArrayView2};
 use rayon::prelude::*;
 
-use crate::error::{Error, Result, positive};
+use crate::error::{Error, Result, non_negative, positive};
 use crate::lattice::Lattice;
 
 /// Parameters of [`fit_footprint`] and [`fit_cells`].
@@ -95,13 +95,7 @@ impl CellFitConfig {
         for &s in &self.blurs {
             positive("blurs", s)?;
         }
-        if !(self.smoothness.is_finite() && self.smoothness >= 0.0) {
-            return Err(Error::InvalidParameter {
-                name: "smoothness",
-                value: self.smoothness,
-                reason: "must be finite and >= 0",
-            });
-        }
+        non_negative("smoothness", self.smoothness)?;
         positive("tolerance", self.tolerance)?;
         if !(self.prior_fill > 0.0 && self.prior_fill <= 1.0) {
             return Err(Error::InvalidParameter {

@@ -90,3 +90,16 @@ pub(crate) fn non_negative(name: &'static str, value: f64) -> Result<()> {
         })
     }
 }
+
+/// Checks that `value` is finite.
+pub(crate) fn finite(name: &'static str, value: f64) -> Result<()> {
+    if value.is_finite() {
+        Ok(())
+    } else {
+        Err(Error::InvalidParameter {
+            name,
+            value,
+            reason: "must be finite",
+        })
+    }
+}

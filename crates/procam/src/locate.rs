@@ -39,7 +39,7 @@ use num_complex::Complex32;
 use rayon::prelude::*;
 
 use crate::contrast::{ContrastConfig, normalize_contrast};
-use crate::error::{Error, Result, positive, validate_image};
+use crate::error::{Error, Result, finite, non_negative, positive, validate_image};
 use crate::spectrum::{SpectrumConfig, lattice_frequency};
 
 /// How the centre-high-pixel of a set of high-pixels is computed.
@@ -180,20 +180,8 @@ impl LocateConfig {
                 reason: "must be in (0, pi)",
             });
         }
-        if !self.min_contrast.is_finite() {
-            return Err(Error::InvalidParameter {
-                name: "min_contrast",
-                value: self.min_contrast,
-                reason: "must be finite",
-            });
-        }
-        if !(self.min_amplitude.is_finite() && self.min_amplitude >= 0.0) {
-            return Err(Error::InvalidParameter {
-                name: "min_amplitude",
-                value: self.min_amplitude,
-                reason: "must be finite and >= 0",
-            });
-        }
+        finite("min_contrast", self.min_contrast)?;
+        non_negative("min_amplitude", self.min_amplitude)?;
         if self.min_area == 0 {
             return Err(Error::InvalidParameter {
                 name: "min_area",

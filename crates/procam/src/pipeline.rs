@@ -2,7 +2,7 @@
 //! one call.
 
 use imaging::{ColorImage, Image};
-use ndarray::{ArrayView2, ArrayView3, Axis, Zip};
+use ndarray::{ArrayView2, ArrayView3};
 
 use crate::cellfit::Footprint;
 use crate::error::{Error, Result};
@@ -57,12 +57,9 @@ pub fn restore_capture(captured: ArrayView2<'_, f32>, config: &ProcamConfig) -> 
     Ok(Restoration::new(restored, lattice, localisation))
 }
 
-/// BT.601 luma weights of R, G, B.
-const LUMA: [f32; 3] = [0.299, 0.587, 0.114];
-
 /// [`restore_capture`] for a colour capture `[y, x, channel]`: the projected pixels are
-/// located on the luma (BT.601 for 3 or more channels, the mean otherwise) and every
-/// channel is restored through the same lattice.
+/// located on the luma (`imaging::image::to_grey`: BT.601; grey + alpha read as grey)
+/// and every channel is restored through the same lattice.
 pub fn restore_capture_color(
     captured: ArrayView3<'_, f32>,
     config: &ProcamConfig,
@@ -73,15 +70,7 @@ pub fn restore_capture_color(
             what: "captured image",
         });
     }
-    let mut grey = Image::zeros((h, w));
-    for (k, ch) in captured.axis_iter(Axis(2)).enumerate() {
-        let weight = if c >= 3 {
-            LUMA.get(k).copied().unwrap_or(0.0)
-        } else {
-            1.0 / c as f32
-        };
-        Zip::from(&mut grey).and(ch).for_each(|g, &v| *g += weight * v);
-    }
+    let grey = imaging::image::to_grey(captured)?;
     let localisation = locate(grey.view(), &config.locate)?;
     let lattice = index_lattice(&localisation, &config.lattice)?;
     let restored = restore_color(captured, localisation.high.view(), &lattice, &config.restore)?;

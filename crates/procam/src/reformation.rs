@@ -23,7 +23,7 @@ use imaging::geometry::Transform;
 use imaging::noise::{add_gaussian_noise, quantize_u8};
 use ndarray::{Array2, ArrayView2, Zip};
 
-use crate::error::{Error, Result, non_negative, validate_image};
+use crate::error::{Error, Result, finite, non_negative, validate_image};
 use crate::lattice::Centre;
 
 /// Parameters of [`simulate`].
@@ -213,15 +213,8 @@ pub fn simulate(
     non_negative("projector_blur", config.projector_blur)?;
     non_negative("camera_blur", config.camera_blur)?;
     non_negative("noise_sigma", config.noise_sigma)?;
-    for (name, v) in [("ambient", config.ambient), ("gain", config.gain)] {
-        if !v.is_finite() {
-            return Err(Error::InvalidParameter {
-                name,
-                value: v,
-                reason: "must be finite",
-            });
-        }
-    }
+    finite("ambient", config.ambient)?;
+    finite("gain", config.gain)?;
     if config.supersampling == 0 {
         return Err(Error::InvalidParameter {
             name: "supersampling",

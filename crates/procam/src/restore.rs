@@ -68,9 +68,11 @@ pub struct RestoreConfig {
     /// New projector pixels per cell side, `K >= 1` (1: plain depixelation). Default 1.
     pub virtualize: usize,
     /// Share of the scene texture restored, in `[0, 1]` (0: a uniform screen, every
-    /// pixel of a cell the same). Default 1: the albedo estimate also absorbs what the
-    /// model fit leaves, so it helps on a uniform screen too (measured by the crate's
-    /// tests: 9.2 -> 9.0 and 12.4 -> 12.2 grey levels RMS on an untextured screen).
+    /// pixel of a cell the same). Default 1: real scenes have texture, and the albedo
+    /// estimate also absorbs part of what the model fit leaves (`cargo xtask tables`,
+    /// column "texture 0": 12.62 -> 11.24 grey levels RMS on the textured case, 12.12
+    /// -> 12.00 on the untextured `focus` case, 6 of 9 cases better; `curved` and `dim`
+    /// 2–4 % worse).
     pub texture: f32,
     /// Standard deviation of the albedo window, lattice periods (`> 0`). Default 0.2:
     /// fine texture inside a cell, while the gaps still borrow from the lit parts.
