@@ -5,7 +5,14 @@ use std::path::Path;
 use std::process::Command;
 
 /// Crates with criterion benches, in dependency order.
-pub const BENCH_CRATES: &[&str] = &["localphase", "register", "srrecon", "mrf-bp", "procam"];
+pub const BENCH_CRATES: &[&str] = &[
+    "localphase",
+    "register",
+    "srrecon",
+    "mrf-bp",
+    "procam",
+    "zoomlens-calib",
+];
 
 /// One benchmark's median from criterion's `estimates.json`.
 #[derive(Debug, Clone)]

@@ -1,7 +1,8 @@
 //! Maintainer tasks of the hqimage workspace (`cargo xtask ...`, DESIGN.md's benchmark
 //! and table contract):
 //!
-//! * `datasets`  — regenerate every synthetic benchmark set into `datasets/generated/`
+//! * `datasets [--only SET]` — regenerate the synthetic benchmark sets into
+//!   `datasets/generated/`
 //! * `tables [--check] [--only TABLE]` — run the experiments on them, print the error
 //!   tables beside the thesis figures, write them to `docs/results/`; `--check` compares
 //!   against `datasets/bounds.toml` and fails on any miss; `--only` runs one table
@@ -9,12 +10,13 @@
 //! * `bench` — run the criterion benches and summarise them
 //! * `theory` — the local-phase error theory of thesis Fig 3.4
 //!
-//! The tables cover registration (ch 3.7), super-resolution (ch 3.7.3) and
-//! projector-camera artifact removal (ch 5.5).
+//! The tables cover registration (ch 3.7), super-resolution (ch 3.7.3),
+//! projector-camera artifact removal (ch 5.5) and zoom-lens calibration (4.4).
 
 mod bench;
 mod bounds;
 mod datasets;
+mod lens;
 mod oracle;
 mod procam;
 mod registration;
@@ -40,14 +42,17 @@ enum Task {
         /// Registration spec to use instead of datasets/registration.toml.
         #[arg(long, value_name = "TOML")]
         spec: Option<PathBuf>,
+        /// Only this set: registration, superres, procam or lens.
+        #[arg(long, value_parser = ["registration", "superres", "procam", "lens"])]
+        only: Option<String>,
     },
     /// Run the experiments and print/write the error tables.
     Tables {
         /// Compare against datasets/bounds.toml and exit non-zero on any miss.
         #[arg(long)]
         check: bool,
-        /// Only this table (and its bounds): registration, superres or procam.
-        #[arg(long, value_parser = ["registration", "superres", "procam"])]
+        /// Only this table (and its bounds): registration, superres, procam or lens.
+        #[arg(long, value_parser = ["registration", "superres", "procam", "lens"])]
         only: Option<String>,
     },
     /// Datasets, tables and plots: the main job.
@@ -77,21 +82,35 @@ pub fn write_result(root: &Path, name: &str, text: &str) -> Result<(), String> {
     std::fs::write(dir.join(name), text).map_err(|e| format!("{name}: {e}"))
 }
 
-fn datasets(root: &Path, spec: Option<&Path>) -> Result<(), String> {
+fn datasets(root: &Path, spec: Option<&Path>, only: Option<&str>) -> Result<(), String> {
+    let run = |t: &str| only.is_none_or(|o| o == t);
+    let generated = root.join("datasets/generated");
+    if run("superres") {
+        superres::generate(&generated)?;
+        println!(
+            "super-resolution sets in {}",
+            generated.join("superres").display()
+        );
+    }
+    if run("procam") {
+        procam::generate(&generated)?;
+        println!(
+            "projector-camera captures in {}",
+            generated.join("procam").display()
+        );
+    }
+    if run("lens") {
+        lens::generate(&generated)?;
+        println!("zoom-lens focus sweeps in {}", generated.join("lens").display());
+    }
+    if !run("registration") {
+        return Ok(());
+    }
     let default_spec = root.join("datasets/registration.toml");
     let spec = datasets::read_spec(spec.unwrap_or(&default_spec))?;
-    let out = root.join("datasets/generated/registration");
+    let out = generated.join("registration");
     let t0 = std::time::Instant::now();
     let m = datasets::generate_registration(&spec, &out)?;
-    let generated = root.join("datasets/generated");
-    superres::generate(&generated)?;
-    let sr = generated.join("superres");
-    println!("super-resolution sets in {}", sr.display());
-    procam::generate(&generated)?;
-    println!(
-        "projector-camera captures in {}",
-        generated.join("procam").display()
-    );
     let mut counts = std::collections::BTreeMap::<&str, usize>::new();
     for p in &m.pairs {
         *counts.entry(p.set.as_str()).or_default() += 1;
@@ -131,6 +150,12 @@ fn tables(root: &Path, check: bool, only: Option<&str>) -> Result<bool, String> 
         write_result(root, "procam.md", &md)?;
         figures.extend(figs);
     }
+    if run("lens") {
+        let (md, figs) = lens::tables(&generated)?;
+        print!("{md}");
+        write_result(root, "lens.md", &md)?;
+        figures.extend(figs);
+    }
     if !check {
         return Ok(true);
     }
@@ -150,7 +175,7 @@ fn main() {
     let cli = Cli::parse();
     let root = workspace_root();
     let result = match cli.command {
-        Task::Datasets { spec } => datasets(&root, spec.as_deref()),
+        Task::Datasets { spec, only } => datasets(&root, spec.as_deref(), only.as_deref()),
         Task::Tables { check, only } => tables(&root, check, only.as_deref()).and_then(|ok| {
             if ok {
                 Ok(())
@@ -158,7 +183,7 @@ fn main() {
                 Err("bounds check failed".into())
             }
         }),
-        Task::Reproduce => datasets(&root, None)
+        Task::Reproduce => datasets(&root, None, None)
             .and_then(|()| tables(&root, false, None))
             .and_then(|_| theory(&root)),
         Task::Theory => theory(&root),

@@ -6,6 +6,7 @@
 
 mod degrade;
 mod error;
+mod lens_cmd;
 mod output;
 mod procam_cmd;
 mod progress;
@@ -34,6 +35,8 @@ enum Command {
     Superres(superres_cmd::SuperresArgs),
     /// Remove projector pixelation and defocus from a capture of a projected image.
     Procam(procam_cmd::ProcamArgs),
+    /// Calibrate zoom lenses from checkerboard captures; plan the right zoom.
+    Lens(lens_cmd::LensArgs),
 }
 
 fn main() {
@@ -43,6 +46,7 @@ fn main() {
         Command::Register(a) => register_cmd::run(a),
         Command::Superres(a) => superres_cmd::run(a),
         Command::Procam(a) => procam_cmd::run(a),
+        Command::Lens(a) => lens_cmd::run(a),
     };
     if let Err(e) = result {
         eprintln!("hqimage: {e}");
