@@ -11,7 +11,8 @@
 //! * `theory` — the local-phase error theory of thesis Fig 3.4
 //!
 //! The tables cover registration (ch 3.7), super-resolution (ch 3.7.3),
-//! projector-camera artifact removal (ch 5.5) and zoom-lens calibration (4.4).
+//! projector-camera artifact removal (ch 5.5), zoom-lens calibration (4.4) and
+//! optimal-zoom prediction (4.5).
 
 mod bench;
 mod bounds;
@@ -23,6 +24,7 @@ mod registration;
 mod sampler;
 mod superres;
 mod theory;
+mod zoom;
 
 use std::path::{Path, PathBuf};
 
@@ -42,8 +44,8 @@ enum Task {
         /// Registration spec to use instead of datasets/registration.toml.
         #[arg(long, value_name = "TOML")]
         spec: Option<PathBuf>,
-        /// Only this set: registration, superres, procam or lens.
-        #[arg(long, value_parser = ["registration", "superres", "procam", "lens"])]
+        /// Only this set: registration, superres, procam, lens or zoom.
+        #[arg(long, value_parser = ["registration", "superres", "procam", "lens", "zoom"])]
         only: Option<String>,
     },
     /// Run the experiments and print/write the error tables.
@@ -51,8 +53,8 @@ enum Task {
         /// Compare against datasets/bounds.toml and exit non-zero on any miss.
         #[arg(long)]
         check: bool,
-        /// Only this table (and its bounds): registration, superres, procam or lens.
-        #[arg(long, value_parser = ["registration", "superres", "procam", "lens"])]
+        /// Only this table (and its bounds): registration, superres, procam, lens or zoom.
+        #[arg(long, value_parser = ["registration", "superres", "procam", "lens", "zoom"])]
         only: Option<String>,
     },
     /// Datasets, tables and plots: the main job.
@@ -102,6 +104,10 @@ fn datasets(root: &Path, spec: Option<&Path>, only: Option<&str>) -> Result<(), 
     if run("lens") {
         lens::generate(&generated)?;
         println!("zoom-lens focus sweeps in {}", generated.join("lens").display());
+    }
+    if run("zoom") {
+        zoom::generate(&generated)?;
+        println!("optimal-zoom test images in {}", generated.join("zoom").display());
     }
     if !run("registration") {
         return Ok(());
@@ -154,6 +160,12 @@ fn tables(root: &Path, check: bool, only: Option<&str>) -> Result<bool, String> 
         let (md, figs) = lens::tables(&generated)?;
         print!("{md}");
         write_result(root, "lens.md", &md)?;
+        figures.extend(figs);
+    }
+    if run("zoom") {
+        let (md, figs) = zoom::tables(&generated)?;
+        print!("{md}");
+        write_result(root, "zoom.md", &md)?;
         figures.extend(figs);
     }
     if !check {

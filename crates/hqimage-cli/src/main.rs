@@ -12,6 +12,7 @@ mod procam_cmd;
 mod progress;
 mod register_cmd;
 mod superres_cmd;
+mod zoom_cmd;
 
 use clap::{Parser, Subcommand};
 
@@ -37,6 +38,11 @@ enum Command {
     Procam(procam_cmd::ProcamArgs),
     /// Calibrate zoom lenses from checkerboard captures; plan the right zoom.
     Lens(lens_cmd::LensArgs),
+    /// Predict the resolution front of an image and the zoom it needs.
+    Zoom(zoom_cmd::ZoomArgs),
+    /// Train a zoom model from images that single-image SR can enlarge further.
+    #[command(name = "zoom-train")]
+    ZoomTrain(zoom_cmd::ZoomTrainArgs),
 }
 
 fn main() {
@@ -47,6 +53,8 @@ fn main() {
         Command::Superres(a) => superres_cmd::run(a),
         Command::Procam(a) => procam_cmd::run(a),
         Command::Lens(a) => lens_cmd::run(a),
+        Command::Zoom(a) => zoom_cmd::run(a),
+        Command::ZoomTrain(a) => zoom_cmd::run_train(a),
     };
     if let Err(e) = result {
         eprintln!("hqimage: {e}");

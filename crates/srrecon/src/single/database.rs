@@ -18,6 +18,7 @@ use rayon::prelude::*;
 
 use super::bands::{feature, mid_band, positions};
 use super::error::{Error, Result};
+use super::pca::{pca, project};
 
 /// Dimension of the PCA space the k-d tree searches. k-d trees only beat brute force in
 /// low dimension (the issue measured: no gain at 64-D, 1.5–8× at intrinsic dimension 4–8).
@@ -220,7 +221,7 @@ impl PatchDatabase {
             (features, targets) = (f, t);
             n = keep.len();
         }
-        let (mean, basis) = pca(&features, d, n)?;
+        let (mean, basis) = pca(&features, d, n, PCA_DIM)?;
         Self::assemble(config.clone(), features, targets, mean, basis)
     }
 
@@ -521,67 +522,4 @@ impl<'a> Reader<'a> {
             .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
             .collect())
     }
-}
-
-/// `(f − mean) · basisᵀ`: the first [`PCA_DIM`] principal components.
-fn project(f: &[f32], mean: &[f32], basis: &[f32]) -> [f32; PCA_DIM] {
-    let mut out = [0.0f32; PCA_DIM];
-    for (o, b) in out.iter_mut().zip(basis.chunks_exact(mean.len())) {
-        *o = f.iter().zip(mean).zip(b).map(|((x, m), w)| (x - m) * w).sum();
-    }
-    out
-}
-
-/// Mean and the top [`PCA_DIM`] principal directions (rows, unit length) of `n` vectors of
-/// length `d`, from the SVD of their covariance (faer).
-fn pca(features: &[f32], d: usize, n: usize) -> Result<(Vec<f32>, Vec<f32>)> {
-    let mut mean = vec![0.0f64; d];
-    for f in features.chunks_exact(d) {
-        for (m, &v) in mean.iter_mut().zip(f) {
-            *m += f64::from(v);
-        }
-    }
-    for m in mean.iter_mut() {
-        *m /= n as f64;
-    }
-    let cov = features
-        .par_chunks(4096 * d)
-        .map(|block| {
-            let mut c = vec![0.0f64; d * d];
-            let mut centred = vec![0.0f64; d];
-            for f in block.chunks_exact(d) {
-                for ((c, &v), &m) in centred.iter_mut().zip(f).zip(&mean) {
-                    *c = f64::from(v) - m;
-                }
-                for i in 0..d {
-                    let ci = centred[i];
-                    for j in i..d {
-                        c[i * d + j] += ci * centred[j];
-                    }
-                }
-            }
-            c
-        })
-        .reduce(
-            || vec![0.0f64; d * d],
-            |mut a, b| {
-                for (x, y) in a.iter_mut().zip(&b) {
-                    *x += y;
-                }
-                a
-            },
-        );
-    let cov = faer::Mat::<f64>::from_fn(d, d, |i, j| {
-        let (a, b) = if i <= j { (i, j) } else { (j, i) };
-        cov[a * d + b] / n as f64
-    });
-    let svd = cov.thin_svd().map_err(|_| Error::Svd)?;
-    let u = svd.U();
-    let mut basis = vec![0.0f32; PCA_DIM * d];
-    for k in 0..PCA_DIM {
-        for i in 0..d {
-            basis[k * d + i] = u[(i, k)] as f32;
-        }
-    }
-    Ok((mean.iter().map(|&m| m as f32).collect(), basis))
 }

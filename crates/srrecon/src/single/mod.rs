@@ -31,6 +31,7 @@ pub mod database;
 pub mod error;
 pub mod example_based;
 pub mod interpolation;
+pub mod pca;
 
 use imaging::Image;
 use ndarray::ArrayView2;
