@@ -12,6 +12,7 @@ pub const BENCH_CRATES: &[&str] = &[
     "mrf-bp",
     "procam",
     "zoomlens-calib",
+    "zoomnet",
 ];
 
 /// One benchmark's median from criterion's `estimates.json`.

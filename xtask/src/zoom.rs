@@ -215,8 +215,10 @@ pub fn tables(gen_dir: &Path) -> Result<(String, Vec<Figure>), String> {
     md += "\nThesis Table 4.2 (its images, MSE initialisation / MAP-MRF): Book-shelf 0.3453 / 0.2671, Butter-fly 0.2921 / 0.2424, \
            Bill-board 0.3672 / 0.2938, Book-text 0.3156 / 0.2398, Painting 0.2801 / 0.2250.\n\n";
     md += "The front is scale-ambiguous from a small patch: a busy 4 x 4 patch can be fine detail seen from far (high f) or coarse \
-           detail seen from near (low f), so every predictor under-estimates the high fronts of k = 3–4 most; the scale-context \
-           entries (how busy the surroundings are) and balancing the zooms in the training recover part of it. The pairwise \
+           detail seen from near (low f): the truth's own per-image mean (\"best constant\") beats every predictor, every predictor \
+           under-estimates the high fronts of k = 3–4, and zoomnet, whose posterior mean regresses towards the middle of the \
+           zooms, over-estimates the low ones (k = 1.5) where the thesis's MAP is better. The scale-context entries (how busy \
+           the surroundings are) and balancing the zooms in the training recover part of the high fronts. The pairwise \
            compatibility of eq 4.5 adds little once the candidates are averaged (`PredictConfig::sigma_pair`: see its doc).\n\n";
     let _ = writeln!(md, "Tables computed in {:.1} s.", t0.elapsed().as_secs_f64());
     for (key, v) in ["constant", "initial", "thesis", "map", "zoomnet", "leave_one_out"]

@@ -25,7 +25,7 @@
 //! 3.3–4.1 steps for the thesis's procedure (every zoom registered to the base image,
 //! the sharpest capture's focus, no breathing correction); the coupling of the two
 //! lenses within 0.08 %; planned zooms reach the requested magnification within 0.1 %.
-//! Calibrating 105 captures takes 0.46 s on 2 cores (`cargo bench -p zoomlens-calib`).
+//! Calibrating 105 captures takes about 0.5 s on 2 cores (`cargo bench -p zoomlens-calib`).
 //!
 //! ```
 //! use zoomlens_calib::calibration::{Capture, CalibrationConfig, calibrate};

@@ -27,7 +27,7 @@
 //! when the test image's scene type is left out of the training). The front is
 //! scale-ambiguous from small patches — the truth's own per-image mean scores 0.23 — and
 //! all predictors under-estimate the high fronts; zoomnet over-estimates the low ones
-//! (k = 1.5). `cargo bench -p zoomnet` (2 cores): 0.75 s per 256 x 256 image, 2.8 s to
+//! (k = 1.5). `cargo bench -p zoomnet` (2 cores): 0.6 s per 256 x 256 image, 2.8 s to
 //! train the built-in model.
 //!
 //! ```
