@@ -2,7 +2,7 @@
 //! one variable.
 //!
 //! The thesis computes "intermediate values by fitting higher order polynomials"
-//! (after Willson's zoom-lens calibration, its ref [120]). A [`Surface`] is
+//! (after Willson's zoom-lens calibration, its ref \[120\]). A [`Surface`] is
 //!
 //! ```text
 //! s(z, d) = Σ_{i ≤ p, j ≤ q} a_ij P_i(ζ) P_j(ω),   ζ = lin(z) ∈ [-1, 1],  ω = lin(1/d) ∈ [-1, 1],
