@@ -16,6 +16,7 @@
 //! itself (the usual peak interpolation) is biased whenever the peak falls between
 //! samples, because `E` is not quadratic in `t`.
 
+use faer::linalg::solvers::SolveLstsq;
 use ndarray::ArrayView2;
 use serde::{Deserialize, Serialize};
 
@@ -136,20 +137,14 @@ pub fn best_focus(samples: &[(f64, f64)], cfg: &FocusConfig) -> Result<f64> {
     let t0 = s[peak].0;
     let spread = window.iter().map(|p| (p.0 - t0).abs()).fold(0.0, f64::max);
     let e0 = s[peak].1;
-    let mut ata = [[0.0f64; 3]; 3];
-    let mut atb = [0.0f64; 3];
-    for &(t, e) in window {
-        let tau = (t - t0) / spread;
-        let q = (e / e0).powf(power);
-        let a = [1.0, tau, tau * tau];
-        for i in 0..3 {
-            atb[i] += a[i] * q;
-            for j in 0..3 {
-                ata[i][j] += a[i] * a[j];
-            }
-        }
+    let tau = |t: f64| (t - t0) / spread;
+    let design = faer::Mat::<f64>::from_fn(n, 3, |k, j| tau(window[k].0).powi(j as i32));
+    let rhs = faer::Mat::<f64>::from_fn(n, 1, |k, _| (window[k].1 / e0).powf(power));
+    let x = design.col_piv_qr().solve_lstsq(&rhs);
+    let (b, c) = (x[(1, 0)], x[(2, 0)]);
+    if !(b.is_finite() && c.is_finite()) {
+        return Err(Error::Singular("focus parabola"));
     }
-    let [_, b, c] = solve3(ata, atb).ok_or(Error::Singular("focus parabola"))?;
     if c * -power <= 0.0 || c.is_nan() {
         return Err(Error::Insufficient(
             "the focus measure has no peak in the sweep (flat or noisy captures)".into(),
@@ -157,37 +152,9 @@ pub fn best_focus(samples: &[(f64, f64)], cfg: &FocusConfig) -> Result<f64> {
     }
     let vertex = -b / (2.0 * c);
     // the vertex stays within the fitted samples' span: beyond it the fit is a guess
-    let tau_max = window
-        .iter()
-        .map(|p| (p.0 - t0) / spread)
-        .fold(f64::MIN, f64::max);
-    let tau_min = window
-        .iter()
-        .map(|p| (p.0 - t0) / spread)
-        .fold(f64::MAX, f64::min);
+    let tau_max = window.iter().map(|p| tau(p.0)).fold(f64::MIN, f64::max);
+    let tau_min = window.iter().map(|p| tau(p.0)).fold(f64::MAX, f64::min);
     Ok(t0 + spread * vertex.clamp(tau_min, tau_max))
-}
-
-/// Solves a 3 x 3 system by Cramer's rule; `None` when (near) singular.
-fn solve3(a: [[f64; 3]; 3], b: [f64; 3]) -> Option<[f64; 3]> {
-    let det = |m: &[[f64; 3]; 3]| {
-        m[0][0] * (m[1][1] * m[2][2] - m[1][2] * m[2][1]) - m[0][1] * (m[1][0] * m[2][2] - m[1][2] * m[2][0])
-            + m[0][2] * (m[1][0] * m[2][1] - m[1][1] * m[2][0])
-    };
-    let d = det(&a);
-    let scale = a.iter().flatten().fold(0.0f64, |m, v| m.max(v.abs()));
-    if d.abs() <= 1e-12 * scale.powi(3) || d.is_nan() {
-        return None;
-    }
-    let mut x = [0.0; 3];
-    for (k, xk) in x.iter_mut().enumerate() {
-        let mut m = a;
-        for i in 0..3 {
-            m[i][k] = b[i];
-        }
-        *xk = det(&m) / d;
-    }
-    Some(x)
 }
 
 #[cfg(test)]

@@ -263,7 +263,7 @@ impl ZoomModel {
                 .collect();
             vectors = keep
                 .iter()
-                .flat_map(|&i| vectors[i * d..(i + 1) * d].to_vec())
+                .flat_map(|&i| vectors[i * d..(i + 1) * d].iter().copied())
                 .collect();
             tuples_all = keep.iter().map(|&i| tuples_all[i]).collect();
         }
