@@ -41,7 +41,8 @@ def load(path):
 
 
 def eps_ms(w, truth, shape):
-    h = np.vstack([w, [0.0, 0.0, 1.0]])
+    """Mean shift error (eq 3.19) of a 2x3 or 3x3 matrix against the true 3x3 one."""
+    h = w if w.shape == (3, 3) else np.vstack([w, [0.0, 0.0, 1.0]])
     ys, xs = np.mgrid[0 : shape[0], 0 : shape[1]]
     p = np.stack([xs.ravel(), ys.ravel(), np.ones(xs.size)])
     a, b = h @ p, truth @ p

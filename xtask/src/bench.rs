@@ -101,24 +101,37 @@ pub const PEER_PYTHON_VAR: &str = "HQ_PEER_PYTHON";
 
 /// Runs `xtask/peers/opencv_ecc.py` with `python` and returns its table section.
 fn peer_section(root: &Path, python: &std::ffi::OsStr) -> Result<String, String> {
-    let script = root.join("xtask/peers/opencv_ecc.py");
-    eprintln!("xtask bench: {} {}", python.to_string_lossy(), script.display());
+    let rows = run_peer_script(root, python, "xtask/peers/opencv_ecc.py", &[])?;
+    Ok(format!(
+        "\n## Peer tools on the `register_affine_512` pair, same run\n\n\
+         `{PEER_PYTHON_VAR}=<python with opencv-python-headless> cargo xtask bench` \
+         (script `xtask/peers/opencv_ecc.py`, median of 9 runs):\n\n\
+         | tool | median (ms) | accuracy |\n|---|---:|---|\n{rows}"
+    ))
+}
+
+/// Runs the peer script `script` (relative to `root`) with `python` and `args`, in
+/// `root`, and returns its standard output.
+pub fn run_peer_script(
+    root: &Path,
+    python: &std::ffi::OsStr,
+    script: &str,
+    args: &[&std::ffi::OsStr],
+) -> Result<String, String> {
+    let script = root.join(script);
+    eprintln!("xtask: {} {}", python.to_string_lossy(), script.display());
     let out = Command::new(python)
         .arg(&script)
+        .args(args)
         .current_dir(root)
         .output()
         .map_err(|e| format!("{PEER_PYTHON_VAR}: cannot run {}: {e}", python.to_string_lossy()))?;
     if !out.status.success() {
         return Err(format!(
-            "peer script failed: {}",
+            "peer script {} failed: {}",
+            script.display(),
             String::from_utf8_lossy(&out.stderr).trim()
         ));
     }
-    Ok(format!(
-        "\n## Peer tools on the `register_affine_512` pair, same run\n\n\
-         `{PEER_PYTHON_VAR}=<python with opencv-python-headless> cargo xtask bench` \
-         (script `xtask/peers/opencv_ecc.py`, median of 9 runs):\n\n\
-         | tool | median (ms) | accuracy |\n|---|---:|---|\n{}",
-        String::from_utf8_lossy(&out.stdout)
-    ))
+    Ok(String::from_utf8_lossy(&out.stdout).into_owned())
 }

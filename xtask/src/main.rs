@@ -9,6 +9,8 @@
 //! * `reproduce` — datasets + tables + plots: the main job
 //! * `bench` — run the criterion benches and summarise them
 //! * `theory` — the local-phase error theory of thesis Fig 3.4
+//! * `peers` — registration accuracy beside OpenCV and scikit-image on the same pairs
+//!   (needs a Python with those tools: [`bench::PEER_PYTHON_VAR`])
 //!
 //! The tables cover registration (ch 3.7), super-resolution (ch 3.7.3),
 //! projector-camera artifact removal (ch 5.5), zoom-lens calibration (4.4) and
@@ -19,6 +21,7 @@ mod bounds;
 mod datasets;
 mod lens;
 mod oracle;
+mod peers;
 mod procam;
 mod registration;
 mod sampler;
@@ -67,6 +70,9 @@ enum Task {
         #[arg(long)]
         only: Option<String>,
     },
+    /// Registration accuracy of hqimage beside OpenCV and scikit-image on the registration
+    /// pairs (docs/results/peers.md); needs HQ_PEER_PYTHON.
+    Peers,
 }
 
 /// The workspace root (the parent of this crate).
@@ -200,6 +206,7 @@ fn main() {
             .and_then(|_| theory(&root)),
         Task::Theory => theory(&root),
         Task::Bench { only } => bench::run(&root, only.as_deref()),
+        Task::Peers => peers::run(&root),
     };
     if let Err(e) = result {
         eprintln!("xtask: {e}");
