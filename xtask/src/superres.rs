@@ -270,8 +270,8 @@ const NOTES: &str = "## Where the error comes from (development measurements)\n\
   (nonlinear) reconstruction beats the isotropic oracle on set 1 at every σ, on set 3 at σ 1 and 1.73 and, \
   given the known blur fields, on set 2.\n\
 - **Noise amplification.** Unregularised L1 (and least squares, which diverges past ~30 CG iterations) fits \
-  the noise and model error; the recommended reconstruction is 15–27 % below the L1 column at σ = 1 and \
-  3–8 % at σ = 6.\n\
+  the noise and model error; the recommended reconstruction is far below the L1 column at σ = 1 and \
+  a few per cent below it at σ = 6 (compare \"Ideal, L1 / bicubic\" with \"recommended / bicubic\" above).\n\
 - **Model mismatch.** The residual of the truth through the model is 0.3–0.5 grey levels per frame on set 1 \
   (8-bit quantisation, blur-before-warp); on set 2 the single mid-range PSF leaves 2.0–2.4 grey levels (0.33–0.41 \
   with the known blur fields, which is what the blur-field column gains); on set 3 the estimated gain fields \

@@ -147,7 +147,7 @@ pub struct SuperresArgs {
     #[arg(long)]
     pub no_illumination: bool,
     /// Choose the map solver's regularisation weight by cross-validation over the
-    /// frames (better on most bursts, 3-12 times slower).
+    /// frames (3-12 times slower; helps where the calibrated weight is far from the burst's best, on average no better).
     #[arg(long)]
     pub cross_validate: bool,
     /// Channels of a colour burst to reconstruct with the multi-frame method.

@@ -11,7 +11,8 @@
 //!
 //! Without arguments it evaluates the defaults and their neighbours over all three PSF
 //! errors; the constants were chosen with the PSF correct (`psf_error` 1), the other
-//! two show the robustness to a wrong PSF.
+//! two show the robustness to a wrong PSF. Each line gives the geometric mean over all
+//! bursts and per noise σ.
 
 mod support;
 
@@ -28,6 +29,7 @@ struct Case {
     burst: Burst,
     scale: f64,
     psf: Psf,
+    sigma: f64,
 }
 
 #[allow(clippy::too_many_arguments)]
@@ -54,6 +56,7 @@ fn case(
         psf: Psf::Gaussian {
             sigma: psf_sigma * psf_error,
         },
+        sigma,
     }
 }
 
@@ -84,6 +87,8 @@ fn main() {
         for &cm in &c_smooth {
             for &cl in &c_btv {
                 let mut log_sum = 0.0;
+                // per noise sigma: (sum of logs, count)
+                let mut by_sigma = [(1.0, 0.0, 0.0), (3.0, 0.0, 0.0), (6.0, 0.0, 0.0)];
                 for c in &cases {
                     let cfg = OperatorConfig {
                         scale: c.scale,
@@ -107,12 +112,22 @@ fn main() {
                         ..Default::default()
                     };
                     let (x, _) = map(&sys, bic.view(), &mcfg).expect("map");
-                    log_sum += (eps(&x, &c.burst.truth) / eps(&bic, &c.burst.truth)).ln();
+                    let l = (eps(&x, &c.burst.truth) / eps(&bic, &c.burst.truth)).ln();
+                    log_sum += l;
+                    if let Some(b) = by_sigma.iter_mut().find(|b| b.0 == c.sigma) {
+                        b.1 += l;
+                        b.2 += 1.0;
+                    }
                 }
+                let per_sigma: Vec<String> = by_sigma
+                    .iter()
+                    .map(|&(s, l, n)| format!("σ {s}: {:.4}", (l / n).exp()))
+                    .collect();
                 println!(
-                    "c_btv {cl:.3}  c_smooth {cm:.4}  kappa {kappa:.2}: geometric-mean ratio to bicubic {:.4} over {} bursts",
+                    "c_btv {cl:.3}  c_smooth {cm:.4}  kappa {kappa:.2}: geometric-mean ratio to bicubic {:.4} over {} bursts ({})",
                     (log_sum / cases.len() as f64).exp(),
-                    cases.len()
+                    cases.len(),
+                    per_sigma.join(", ")
                 );
             }
         }

@@ -39,9 +39,10 @@
 //! `text` and `texture` scenes (240 x 240 HR, magnification 1.8, affine motion, noise
 //! σ 1 and 6), each frame with its own smooth random blur field spanning σ 1.25–2.25
 //! HR px, reconstructed by the recommended MAP with the mid-range PSF: the geometric
-//! mean of `eps_re / bicubic` goes from 0.636 with the single PSF to 0.600 with
-//! estimated fields (per burst −2 % to −13 %, except `texture`: −1.6 % at σ 1, +0.4 %
-//! at σ 6). With uniform blur (σ 1.5) it stays 0.598 (per burst −0.3 % to +0.6 %). On
+//! mean of `eps_re / bicubic` goes from 0.624 with the single PSF to 0.584 with
+//! estimated fields (per burst −1.4 % to −13.4 %; least on `texture` and at σ 6). With
+//! uniform blur (σ 1.5, `calibrate_blur_field 1.5 1.5 16`) it stays 0.575 (per burst
+//! −0.3 % to +0.1 %). On
 //! the thesis's set 2 see `docs/results/superres.md`. The estimation costs one forward
 //! pass per candidate and one more solve, whose forward and adjoint passes blur once
 //! per level of the burst's shared blur stack.

@@ -40,10 +40,12 @@
 //!   blur fields) and 0.59–0.84x on set 3, against 0.66–0.76x, 0.74–0.78x and
 //!   0.80–0.86x for the unregularised default (`docs/results/superres.md`).
 //!   Optionally ([`map::MapConfig::cross_validation`], CLI `--cross-validate`) the BTV
-//!   constant is chosen per burst by K-fold cross-validation over the frames, which
-//!   adapts the regularisation to the scene (geometric-mean ratio to bicubic 0.614 →
-//!   0.598 on 24 bursts of other scenes, `examples/cross_validation.rs`) at 3–12
-//!   times the time (on large bursts it cross-validates on a window).
+//!   constant is chosen per burst by K-fold cross-validation over the frames, at 3–12
+//!   times the time (on large bursts it cross-validates on a window). It pays where
+//!   the calibrated constant is far from a burst's best (on the ch 3.7.3 sets up to
+//!   5 %); on 24 bursts of other scenes, where the calibrated constant is within 0.5 %
+//!   of the per-burst best, it is no better (geometric-mean ratio to bicubic 0.578
+//!   against 0.576, `examples/cross_validation.rs`).
 //! - Optional per-frame spatially varying blur ([`psf::VaryingBlur`],
 //!   [`operator::Operator::set_blur_field`]; one blur stack shared by the burst),
 //!   either known ([`FrameInputs::blur_sigma`]) or estimated blindly from the frames
@@ -55,7 +57,7 @@
 //!   is not known; 0.7 of the fitted blur is used, since a PSF assumed too wide makes
 //!   the result ring while one too narrow only leaves blur in
 //!   ([`PipelineConfig::blind_psf`], the CLI's default `--psf auto`; on 48 bursts of
-//!   other scenes at x2 with blur from none to σ 2 HR px, 0.79x bicubic against 1.00x
+//!   other scenes at x2 with blur from none to σ 2 HR px, 0.73x bicubic against 0.94x
 //!   for a fixed σ 1, `examples/blind_psf.rs`; figures for photographs in the module).
 //! - [`reconstruct()`] / [`reconstruct_with`]: the whole reconstruction from known transforms, with per-frame
 //!   illumination compensation and down-weighting / dropping of frames the model does

@@ -45,8 +45,9 @@
 //! and noise σ 1, 3 and 6 (12 bursts) — not on the thesis's data sets, which serve as
 //! the test — and are the same for every input. With the correct PSF the mean log
 //! ratio to bicubic is flat near its optimum: `c_λ` 0.2–0.3 with `c_μ` 0–0.005 all lie
-//! within 0.3 % of it, and `c_λ` = 0.2 was best at σ 1, within 0.5 % at σ 3 and 6 — the
-//! `σ̂²` law holds, where a law `λ ∝ σ̂` needed a constant four times larger at σ 6
+//! within 0.5 % of it, and `c_λ` = 0.2 is within 0.1 % of the best constant at σ 1
+//! (0.15), 0.2 % at σ 3 and 0.6 % at σ 6 (0.25–0.3; the example prints the per-σ
+//! means) — the `σ̂²` law holds, where a law `λ ∝ σ̂` needed a constant four times larger at σ 6
 //! than at σ 1. `κ` in 1–4 changed it by under 1 %. `c_μ` = 0.005, the upper end of
 //! that flat region, is for robustness: with the PSF 25 % too wide the smoothness term
 //! gains 10–15 %. (Over bursts with a PSF 20 % too narrow and 25 % too wide as well,
@@ -78,16 +79,24 @@
 //! is about `K` solves per trial (3–6 trials). [`crate::reconstruct_with`] bounds it on
 //! large bursts by cross-validating on a centred window of at most
 //! [`CrossValidation::max_pixels`] HR pixels and solving the whole burst once with the
-//! constant chosen there. Measured on scenes that are not the thesis's
-//! (`examples/cross_validation.rs`, 24 bursts of about 240 x 240 HR pixels) it lowers
-//! the geometric-mean error relative to bicubic from 0.614 to 0.598 (0.604 choosing on
-//! a 128 x 128 window), at about 10 times the time of one solve on small bursts
-//! (`cargo bench -p srrecon`, with illumination compensation: 1.4 s instead of 0.13 s
-//! for 8 frames of 128 x 96 at x2.2; 8.0 s instead of 3.1 s for 8 frames of 512 x 512
-//! at x2, with the window).
+//! constant chosen there.
+//!
+//! What it gains depends on how far the calibrated constant is from a burst's best.
+//! On the ch 3.7.3 sets it lowers `eps_re` by up to 5 % (set 3 at σ 6;
+//! `docs/results/superres.md`). On 24 bursts of scenes that are not the thesis's
+//! (`examples/cross_validation.rs`, about 240 x 240 HR pixels) the calibrated constant
+//! is already within 0.5 % of the per-burst best (the best of `c_λ` 0.025–0.4 per
+//! burst: geometric-mean ratio to bicubic 0.5733 against 0.5760), and cross-validation
+//! is no better there: 0.5778 (0.5798 choosing on a 128 x 128 window). Its score, the
+//! error of predicting held-out frames, sees only what the PSF passes, and it tends to
+//! choose constants below the best (0.08–0.19 on the `mixed` bursts, whose best is
+//! 0.2–0.4). It costs about 8 times one solve on small bursts (`cargo bench -p
+//! srrecon`, with illumination compensation: 1.3 s instead of 0.16 s for 8 frames of
+//! 128 x 96 at x2.2; 7.6 s instead of 3.5 s for 8 frames of 512 x 512 at x2, with the
+//! window).
 //! From the second trial on, each fold starts from its estimate at the previous trial
-//! and stops at the same gradient as its first, cold solve (a third less time than
-//! cold starts; the example's figure was 0.5984 with cold starts).
+//! and stops at the same gradient as its first, cold solve, which saves time over
+//! cold starts.
 //!
 //! # Solver
 //!

@@ -11,10 +11,10 @@
 //! object in it then still contributes everywhere else, and a burst in which every
 //! frame has some local motion (where no frame is an outlier as a whole) does not
 //! leave ghosts. Measured on the examples' 24 evaluation bursts
-//! (`examples/moving_objects.rs`, geometric mean of `eps_re / bicubic`): 0.6139 with
+//! (`examples/moving_objects.rs`, geometric mean of `eps_re / bicubic`): 0.5761 with
 //! and without masks on clean bursts; with a 24 x 24 LR-pixel object in two frames
-//! 0.6153 against 0.6309 weighting whole frames only; with one in every frame but the
-//! reference 0.6454 against 0.9214. The threshold (6 x the median) is high because
+//! 0.5773 against 0.5973 weighting whole frames only; with one in every frame but the
+//! reference 0.6222 against 0.9186. The threshold (6 x the median) is high because
 //! a systematic model error looks alike: on the thesis's set 2 (every frame blurred
 //! differently) reconstructed with one PSF, the ratio at σ 1 moves from 0.644 to
 //! 0.645 (`cargo xtask tables`; there the blur fields of [`crate::blur_field`] are
