@@ -26,7 +26,11 @@ sigma and 8-bit rounding. (The reference's own noise then moves with the scene, 
 pairs are easier than the originals at the same sigma.) Last, the capture range: the
 references of the `noise` set's affine pairs at sigma 1 under large similarity motions
 (LARGE_MOTIONS: shifts, rotations up to 180°, scales 0.75–1.33), rendered by scipy's
-spline with fresh noise; every tool is asked for a similarity (ECC: affine).
+spline with fresh noise; every tool is asked for a similarity (ECC: affine). And
+photographs (PHOTO_CLASSES): 256 x 256 crops of the test photographs that
+xtask/studies/psf_photos.py uses (in the cargo registry after `cargo fetch`), the moving
+image the same window of the photograph under a random transform (so real content
+fills what the reference does not see), independent noise on both images.
 
 It prints a markdown table: per set and model, `median / mean` eps_ms (eq 3.19, pixels),
 failures (an error or no estimate) and silent wrong answers (eps_ms > 1 px) in
@@ -230,12 +234,89 @@ def large_motion(pairs, root, out_dir):
     return extra
 
 
+# Photographs (the crates' test photographs of xtask/studies/psf_photos.py): classes of
+# (label, model, rotation deg, scale range, shear, shift px, perspective 1/px, noise
+# sigmas), drawn uniformly within +- the ranges about the crop centre; PHOTO_PAIRS
+# pairs per photograph, class and sigma.
+PHOTO_CLASSES = (
+    ("photos: affine", "affine", 6.0, (0.93, 1.07), 0.05, 6.0, 0.0, (1.0, 3.0)),
+    ("photos: projective", "projective", 6.0, (0.93, 1.07), 0.05, 6.0, 1e-4, (1.0,)),
+    ("photos: large similarity", "similarity", 30.0, (0.8, 1.25), 0.0, 20.0, 0.0, (1.0,)),
+)
+PHOTO_PAIRS = 4
+PHOTO_SIDE = 256
+# Crops keep this much of the photograph around them, px, so that the moving image
+# shows real content where the reference does not reach.
+PHOTO_MARGIN = 96
+
+
+def random_transform(rng, side, rot, scale, shear, shift, persp):
+    th = np.deg2rad(rng.uniform(-rot, rot))
+    s = rng.uniform(*scale)
+    sh = rng.uniform(-shear, shear)
+    a = s * np.array([[np.cos(th), -np.sin(th)], [np.sin(th), np.cos(th)]]) @ np.array([[1.0, sh], [0.0, 1.0]])
+    p = np.array([[a[0, 0], a[0, 1], rng.uniform(-shift, shift)],
+                  [a[1, 0], a[1, 1], rng.uniform(-shift, shift)],
+                  [rng.uniform(-persp, persp), rng.uniform(-persp, persp), 1.0]])
+    c = (side - 1) / 2.0
+    t, ti = np.eye(3), np.eye(3)
+    t[:2, 2], ti[:2, 2] = c, -c
+    h = t @ p @ ti
+    return h / h[2, 2]
+
+
+def photo_pairs(out_dir):
+    """Pairs cut from photographs: the reference a crop, the moving image the same
+    window of the photograph warped by a random transform (scipy's cubic spline), each
+    with its own noise. Empty when the photographs are not in the cargo registry."""
+    from scipy.ndimage import map_coordinates
+
+    studies = pathlib.Path(__file__).resolve().parents[1] / "studies"
+    sys.path.insert(0, str(studies))
+    try:
+        from psf_photos import default_photos
+        photos = default_photos()
+    except SystemExit:
+        print("photographs not in the cargo registry (`cargo fetch`): photo sets skipped", file=sys.stderr)
+        return []
+    rng = np.random.default_rng(SEED + 2)
+    side = PHOTO_SIDE
+    extra = []
+    for name, path, factor, origin in photos:
+        img = cv2.imread(path, cv2.IMREAD_GRAYSCALE).astype(np.float64)
+        if factor > 1:
+            img = cv2.resize(img, (img.shape[1] // factor, img.shape[0] // factor), interpolation=cv2.INTER_AREA)
+        oy = int(np.clip(origin[0], PHOTO_MARGIN, img.shape[0] - side - PHOTO_MARGIN))
+        ox = int(np.clip(origin[1], PHOTO_MARGIN, img.shape[1] - side - PHOTO_MARGIN))
+        ys, xs = np.mgrid[0:side, 0:side]
+        grid = np.stack([xs.ravel(), ys.ravel(), np.ones(xs.size)])
+        for label, model, rot, scale, shear, shift, persp, sigmas in PHOTO_CLASSES:
+            for sigma in sigmas:
+                for k in range(PHOTO_PAIRS):
+                    h = random_transform(rng, side, rot, scale, shear, shift, persp)
+                    q = np.linalg.inv(h) @ grid
+                    coords = np.stack([q[1] / q[2] + oy, q[0] / q[2] + ox])
+                    mov = map_coordinates(img, coords, order=3, mode="reflect").reshape(side, side)
+                    ref = img[oy:oy + side, ox:ox + side]
+                    paths = []
+                    for tag, im in (("ref", ref), ("mov", mov)):
+                        im = np.clip(np.round(im + rng.normal(0.0, sigma, im.shape)), 0, 255).astype(np.uint8)
+                        path_out = out_dir / f"photo_{len(extra)}_{tag}.png"
+                        cv2.imwrite(str(path_out), im)
+                        paths.append(str(path_out))
+                    extra.append({"id": f"{name}-{len(extra)}", "set": label, "model": model,
+                                  "reference": paths[0], "moving": paths[1], "matrix": h.tolist(),
+                                  "degradation": {"noise_sigma": sigma}})
+    return extra
+
+
 def main():
     manifest_path, binary = pathlib.Path(sys.argv[1]), sys.argv[2]
     root = manifest_path.parent
     pairs = json.loads(manifest_path.read_text())["pairs"]
     tmp = tempfile.TemporaryDirectory(prefix="hq-peers-")
-    pairs = pairs + rerender(pairs, root, pathlib.Path(tmp.name)) + large_motion(pairs, root, pathlib.Path(tmp.name))
+    out_dir = pathlib.Path(tmp.name)
+    pairs = pairs + rerender(pairs, root, out_dir) + large_motion(pairs, root, out_dir) + photo_pairs(out_dir)
     tools = [("hqimage phase", hqimage(binary)), ("OpenCV ECC", ecc(False))]
     if hasattr(cv2, "findTransformECCMultiScale"):
         tools.append(("OpenCV ECC multi-scale", ecc(True)))

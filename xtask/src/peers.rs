@@ -59,7 +59,10 @@ pub fn run(root: &Path) -> Result<(), String> {
          and `(scipy spline warp)` are the `noise` and `projective` pairs with the moving image made \
          again from the reference by independent code, and the `large motion` sets are the capture \
          range: the `noise` set's references under shifts, rotations up to 180° and scales 0.75-1.33, \
-         asked as similarities (the script's docstring has the details).\n\n{}",
+         asked as similarities; the `photos` sets are 256 x 256 crops of the test photographs that ship \
+         in crates of Cargo.lock (present after `cargo fetch`), the moving image the same window of the \
+         photograph under a random transform, independent noise on both (the script's docstring has the \
+         details).\n\n{}",
         rows
     );
     print!("{md}");

@@ -52,7 +52,10 @@
 //! Safeguards (never a silent wrong answer): a coarse level without usable texture is
 //! skipped; a level whose iterations wander beyond any capture range is discarded; a
 //! result with less than [`PhaseConfig::min_overlap`] overlap or an absurd scale is an
-//! error; a failed run is retried from the other initialisations; periodic texture,
+//! error; a failed run is retried from the other initialisations, and a converged one
+//! under which the images do not match (correlation below
+//! [`PhaseConfig::second_opinion_correlation`]) is compared with runs from them, the
+//! best-correlated fit winning; periodic texture,
 //! whose registration is only defined modulo its period, is refused
 //! ([`PhaseConfig::max_periodicity`]).
 //!
@@ -196,6 +199,16 @@ pub struct PhaseConfig {
     /// residual is the scatter of the per-pixel shifts (noise, JPEG, blur), not the
     /// error of the fit, which averages over many pixels.
     pub max_residual: f64,
+    /// A converged estimate under which the two images, divided by their local means
+    /// ([`PhaseConfig::illumination_sigma`]) and aligned, correlate below this
+    /// (default 0.8; measured at most one pyramid level down) gets a second opinion:
+    /// [`register_phase`] also runs from the other initialisations and keeps the fit
+    /// under which the images correlate best; -1 disables. Correct fits on the
+    /// benchmark sets of `cargo xtask datasets` correlate at 0.90–1.0 (noise, varying
+    /// blur, uneven light, JPEG), false fits that the iterations settled on from a
+    /// poor start (a rotation or scale beyond the translation correlation's reach) at
+    /// -0.03–0.65 (register's test `false_fits_get_a_second_opinion`).
+    pub second_opinion_correlation: f64,
     /// Standard deviation (pixels of each level) of the local mean each image is
     /// divided by before filtering; 0 disables (default 16).
     pub illumination_sigma: f64,
@@ -260,6 +273,7 @@ impl Default for PhaseConfig {
             irls_sweeps: 2,
             min_used_fraction: 0.01,
             max_residual: 1.2,
+            second_opinion_correlation: 0.8,
             illumination_sigma: 16.0,
             truncate: 3.0,
             sample_stride: 3,
@@ -309,6 +323,13 @@ impl PhaseConfig {
             if !(v.is_finite() && v > 0.0) {
                 return bad(name, v, "must be finite and > 0");
             }
+        }
+        if !(-1.0..=1.0).contains(&self.second_opinion_correlation) {
+            return bad(
+                "phase.second_opinion_correlation",
+                self.second_opinion_correlation,
+                "must be in [-1, 1] (-1 disables)",
+            );
         }
         if !(self.min_amplitude.is_finite() && self.min_amplitude >= 0.0) {
             return bad("phase.min_amplitude", self.min_amplitude, "must be >= 0");
@@ -1152,6 +1173,44 @@ fn initialise(
     project_to_model(&t, model)
 }
 
+/// The correlation coefficient of `reference` and `moving` warped into its frame by
+/// `h` (`moving(h x)`), over the pixels that map inside `moving`; 0 without overlap
+/// or contrast.
+fn aligned_correlation(
+    reference: ArrayView2<'_, f32>,
+    moving: ArrayView2<'_, f32>,
+    h: &Transform,
+) -> Result<f64> {
+    let opts = WarpOptions {
+        interpolation: Interpolation::Bilinear,
+        border: Border::Replicate,
+        mask: true,
+    };
+    let w = imaging::warp::warp(moving, h, reference.dim(), &opts)?;
+    let Some(mask) = w.mask else {
+        return Ok(0.0);
+    };
+    let pairs = || {
+        reference
+            .iter()
+            .zip(w.image.iter())
+            .zip(mask.iter())
+            .filter(|(_, inside)| **inside)
+            .map(|((&a, &b), _)| (a as f64, b as f64))
+    };
+    let (n, sa, sb) = pairs().fold((0.0, 0.0, 0.0), |(n, sa, sb), (a, b)| (n + 1.0, sa + a, sb + b));
+    if n < 2.0 {
+        return Ok(0.0);
+    }
+    let (ma, mb) = (sa / n, sb / n);
+    let (sab, saa, sbb) = pairs().fold((0.0, 0.0, 0.0), |(sab, saa, sbb), (a, b)| {
+        let (x, y) = (a - ma, b - mb);
+        (sab + x * y, saa + x * x, sbb + y * y)
+    });
+    let d = (saa * sbb).sqrt();
+    Ok(if d > 0.0 { sab / d } else { 0.0 })
+}
+
 /// Largest initial shift accepted from the coarse initialisation, as a fraction of
 /// the smaller image side.
 const MAX_INIT_SHIFT: f64 = 0.25;
@@ -1253,30 +1312,43 @@ pub fn register_phase(
             Error::NotConverged { .. } | Error::TooLittleTexture { .. } | Error::Singular(_)
         )
     };
-    match first {
-        Ok(r) => Ok(r),
-        Err(e) if cfg.initial.is_none() && retryable(&e) => {
-            for init in [Init::FourierMellin, Init::Identity] {
-                if init == cfg.phase.init {
-                    continue;
-                }
+    // the initialisations a retry or a second opinion runs from, in order
+    let others = || {
+        [Init::FourierMellin, Init::PhaseCorrelation, Init::Identity]
+            .into_iter()
+            .filter(|&init| init != cfg.phase.init)
+            .map(|init| {
                 let mut c = cfg.clone();
                 c.phase.init = init;
-                if let Ok(r) = register_phase_once(reference, moving, &c) {
-                    return Ok(r);
-                }
-            }
-            Err(e)
-        }
+                c
+            })
+    };
+    match first {
+        // A fit under which the images do not match can be a false one that the
+        // iterations settled on from a poor start (a rotation or scale beyond the
+        // translation correlation's reach, say), with a plausible residual: runs from
+        // the other initialisations give a second opinion, and the fit under which the
+        // images correlate best is kept.
+        Ok((r, corr)) if cfg.initial.is_none() && corr < cfg.phase.second_opinion_correlation => Ok(others()
+            .filter_map(|c| register_phase_once(reference, moving, &c).ok())
+            .fold((r, corr), |best, cand| if cand.1 > best.1 { cand } else { best })
+            .0),
+        Ok((r, _)) => Ok(r),
+        Err(e) if cfg.initial.is_none() && retryable(&e) => others()
+            .find_map(|c| register_phase_once(reference, moving, &c).ok())
+            .map(|(r, _)| r)
+            .ok_or(e),
         Err(e) => Err(e),
     }
 }
 
+/// One run of Algorithm 1 from `cfg`'s initialisation, with the correlation of the
+/// reference and the moving image aligned by it ([`aligned_correlation`]).
 fn register_phase_once(
     reference: ArrayView2<'_, f32>,
     moving: ArrayView2<'_, f32>,
     cfg: &crate::Config,
-) -> Result<crate::Registration> {
+) -> Result<(crate::Registration, f64)> {
     let pc = &cfg.phase;
     pc.validate()?;
     let model = cfg.model;
@@ -1394,11 +1466,22 @@ fn register_phase_once(
             ),
         });
     }
-    Ok(crate::Registration {
-        transform: h,
-        iterations,
-        converged: o.converged,
-        residual: o.residual,
-        pixels_used: o.used,
-    })
+    // on the illumination-normalised images, at most one level down: a false fit is
+    // off by far more than a pixel there
+    let check_level = top.min(1);
+    let correlation = aligned_correlation(
+        pr.levels[check_level].view(),
+        pm.levels[check_level].view(),
+        &to_level(&h, check_level)?,
+    )?;
+    Ok((
+        crate::Registration {
+            transform: h,
+            iterations,
+            converged: o.converged,
+            residual: o.residual,
+            pixels_used: o.used,
+        },
+        correlation,
+    ))
 }

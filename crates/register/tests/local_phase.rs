@@ -117,3 +117,49 @@ fn periodic_texture_is_refused_as_ambiguous() {
     );
     assert!(matches!(r, Err(Error::AmbiguousTexture { .. })), "{r:?}");
 }
+
+/// Pairs on which the iterations, started from the weak translation correlation of a
+/// rotated and scaled view, settle on a false fit with a plausible residual (found by
+/// a search over procedural scenes). The aligned images do not correlate under such a
+/// fit, so the runs from the other initialisations are consulted and win.
+#[test]
+fn false_fits_get_a_second_opinion() {
+    use imaging::scenes::{Scene, render};
+    use imaging::warp::{WarpOptions, warp};
+    const SIDE: usize = 256;
+    // the scene around the crop, px: real content where the reference does not reach
+    const PAD: usize = 128;
+    let dim = (SIDE, SIDE);
+    let cases = [
+        (Scene::Buildings, 5, -12.0, 0.97, -15.0, 18.0),
+        (Scene::Text, 0, -12.0, 0.97, -15.0, 18.0),
+        (Scene::Buildings, 2, 4.0, 0.85, -30.0, 0.0),
+    ];
+    let mut wrong_without = 0;
+    for (scene, seed, deg, scale, tx, ty) in cases {
+        let big = render(scene, (SIDE + 2 * PAD, SIDE + 2 * PAD), seed).unwrap();
+        let truth = affine_about_centre(dim, deg, scale, 0.0, tx, ty).generalised_to(Model::Similarity);
+        let crop = Transform::translation(PAD as f64, PAD as f64);
+        let opts = WarpOptions::default();
+        let reference = warp(big.view(), &crop, dim, &opts).unwrap().image;
+        let moving = warp(big.view(), &crop.compose(&truth.inverse().unwrap()), dim, &opts)
+            .unwrap()
+            .image;
+        let cfg = Config::new(Method::Phase, Model::Similarity);
+        let got = register(reference.view(), moving.view(), &cfg).unwrap();
+        let e = eps_ms(&got.transform, &truth, dim);
+        assert!(e < 0.05, "{scene:?} seed {seed}: eps_ms {e:.3} px");
+        let mut without = cfg.clone();
+        without.phase.second_opinion_correlation = -1.0;
+        let e0 = register(reference.view(), moving.view(), &without)
+            .map_or(f64::INFINITY, |r| eps_ms(&r.transform, &truth, dim));
+        if e0 > 1.0 {
+            wrong_without += 1;
+        }
+    }
+    // the cases must still exercise the second opinion for the test to mean anything
+    assert!(
+        wrong_without >= 2,
+        "only {wrong_without} of the cases fail without the second opinion"
+    );
+}
