@@ -207,7 +207,9 @@ pub struct PhaseConfig {
     /// benchmark sets of `cargo xtask datasets` correlate at 0.90–1.0 (noise, varying
     /// blur, uneven light, JPEG), false fits that the iterations settled on from a
     /// poor start (a rotation or scale beyond the translation correlation's reach) at
-    /// -0.03–0.65 (register's test `false_fits_get_a_second_opinion`).
+    /// -0.03–0.65. On 360 rotated and scaled views of procedural scenes
+    /// (`cargo run --release -p register --example false_fits`) it turns 16 silent
+    /// wrong answers into 0.
     pub second_opinion_correlation: f64,
     /// Standard deviation (pixels of each level) of the local mean each image is
     /// divided by before filtering; 0 disables (default 16).
