@@ -65,8 +65,9 @@ WRONG_PX = 1.0
 RATIO = 0.75
 RANSAC_PX = 3.0
 # OpenCV's SIFT keypoints sit this far (px, both axes) from the pixel-centre convention
-# (measured: a pair rotated 180 degrees about the centre gives eps_ms 0.71 px as they
-# come and 0.004 px with this removed); removed so that the peer is not penalised.
+# (measured once with a scratch check: a pair rotated 180 degrees about the centre gave
+# eps_ms 0.71 px as they come, 0.004 px with this removed); removed so that the peer is
+# not penalised.
 SIFT_OFFSET = 0.25
 # Sets re-rendered by OpenCV's warp, and the seed of their noise.
 RERENDERED = ("noise", "projective")
@@ -152,14 +153,30 @@ def warp_opencv(ref, h):
                                borderMode=cv2.BORDER_REFLECT)
 
 
-def warp_spline(ref, h):
-    """scipy's cubic-spline interpolation at x_ref = H^-1 x_mov, reflected border."""
+def warp_spline(img, h, shape=None, origin=(0, 0), mode="reflect", cval=0.0):
+    """scipy's cubic-spline interpolation of `img` at x_ref = H^-1 x_mov on a grid of
+    `shape` (default `img`'s) whose pixel (0, 0) is `img`'s pixel `origin` (row, col)."""
     from scipy.ndimage import map_coordinates
 
-    ys, xs = np.mgrid[0 : ref.shape[0], 0 : ref.shape[1]]
+    shape = img.shape if shape is None else shape
+    ys, xs = np.mgrid[0 : shape[0], 0 : shape[1]]
     q = np.linalg.inv(h) @ np.stack([xs.ravel(), ys.ravel(), np.ones(xs.size)])
-    coords = np.stack([q[1] / q[2], q[0] / q[2]])
-    return map_coordinates(ref, coords, order=3, mode="reflect").reshape(ref.shape)
+    coords = np.stack([q[1] / q[2] + origin[0], q[0] / q[2] + origin[1]])
+    return map_coordinates(img, coords, order=3, mode=mode, cval=cval).reshape(shape)
+
+
+def noisy_8bit(img, rng, sigma):
+    """`img` with white noise of `sigma`, rounded and clipped to 8 bits."""
+    return np.clip(np.round(img + rng.normal(0.0, sigma, img.shape)), 0, 255).astype(np.uint8)
+
+
+def about_centre(m, shape):
+    """`m` (3x3, about the origin) conjugated to act about the centre of `shape`."""
+    t, ti = np.eye(3), np.eye(3)
+    t[:2, 2] = ((shape[1] - 1) / 2.0, (shape[0] - 1) / 2.0)
+    ti[:2, 2] = -t[:2, 2]
+    h = t @ m @ ti
+    return h / h[2, 2]
 
 
 # Independent re-renderings of the RERENDERED sets: (name suffix, warp).
@@ -177,9 +194,8 @@ def rerender(pairs, root, out_dir):
             ref = load(root / p["reference"])
             mov = warp(ref, np.array(p["matrix"]))
             sigma = (p.get("degradation") or {}).get("noise_sigma") or 0.0
-            mov = np.clip(np.round(mov + rng.normal(0.0, sigma, mov.shape)), 0, 255).astype(np.uint8)
             path = out_dir / f"{p['id']}_{len(extra)}.png"
-            cv2.imwrite(str(path), mov)
+            cv2.imwrite(str(path), noisy_8bit(mov, rng, sigma))
             extra.append({**p, "set": f"{p['set']} ({suffix})", "reference": str(root / p["reference"]),
                           "moving": str(path)})
     return extra
@@ -201,17 +217,13 @@ LARGE_MOTION_SIGMA = 1.0
 
 def similarity_about_centre(shape, rot_deg, scale, shift):
     r = np.deg2rad(rot_deg)
-    a = scale * np.array([[np.cos(r), -np.sin(r)], [np.sin(r), np.cos(r)]])
-    c = np.array([(shape[1] - 1) / 2.0, (shape[0] - 1) / 2.0])
-    t = c - a @ c + np.array([shift, -0.5 * shift])
-    return np.array([[a[0, 0], a[0, 1], t[0]], [a[1, 0], a[1, 1], t[1]], [0.0, 0.0, 1.0]])
+    c, s = scale * np.cos(r), scale * np.sin(r)
+    return about_centre(np.array([[c, -s, shift], [s, c, -0.5 * shift], [0.0, 0.0, 1.0]]), shape)
 
 
 def large_motion(pairs, root, out_dir):
     """Pairs beyond the sets' small motions, rendered with scipy's spline; the area the
     reference does not cover is filled with its mean grey (no content there)."""
-    from scipy.ndimage import map_coordinates
-
     rng = np.random.default_rng(SEED + 1)
     refs = [p for p in pairs if p["set"] == "noise" and p["model"] == "affine"
             and (p.get("degradation") or {}).get("noise_sigma") == LARGE_MOTION_SIGMA]
@@ -220,13 +232,9 @@ def large_motion(pairs, root, out_dir):
         for p in refs:
             ref = load(root / p["reference"])
             h = similarity_about_centre(ref.shape, rot, scale, shift)
-            ys, xs = np.mgrid[0 : ref.shape[0], 0 : ref.shape[1]]
-            q = np.linalg.inv(h) @ np.stack([xs.ravel(), ys.ravel(), np.ones(xs.size)])
-            mov = map_coordinates(ref, np.stack([q[1] / q[2], q[0] / q[2]]), order=3, mode="constant",
-                                  cval=float(ref.mean())).reshape(ref.shape)
-            mov = np.clip(np.round(mov + rng.normal(0.0, LARGE_MOTION_SIGMA, mov.shape)), 0, 255)
+            mov = warp_spline(ref, h, mode="constant", cval=float(ref.mean()))
             path = out_dir / f"large_{len(extra)}.png"
-            cv2.imwrite(str(path), mov.astype(np.uint8))
+            cv2.imwrite(str(path), noisy_8bit(mov, rng, LARGE_MOTION_SIGMA))
             extra.append({"id": f"{p['id']}-large{len(extra)}", "set": f"large motion: {label}",
                           "model": "similarity", "reference": str(root / p["reference"]),
                           "moving": str(path), "matrix": h.tolist(),
@@ -258,19 +266,13 @@ def random_transform(rng, side, rot, scale, shear, shift, persp):
     p = np.array([[a[0, 0], a[0, 1], rng.uniform(-shift, shift)],
                   [a[1, 0], a[1, 1], rng.uniform(-shift, shift)],
                   [rng.uniform(-persp, persp), rng.uniform(-persp, persp), 1.0]])
-    c = (side - 1) / 2.0
-    t, ti = np.eye(3), np.eye(3)
-    t[:2, 2], ti[:2, 2] = c, -c
-    h = t @ p @ ti
-    return h / h[2, 2]
+    return about_centre(p, (side, side))
 
 
 def photo_pairs(out_dir):
     """Pairs cut from photographs: the reference a crop, the moving image the same
     window of the photograph warped by a random transform (scipy's cubic spline), each
     with its own noise. Empty when the photographs are not in the cargo registry."""
-    from scipy.ndimage import map_coordinates
-
     studies = pathlib.Path(__file__).resolve().parents[1] / "studies"
     sys.path.insert(0, str(studies))
     try:
@@ -288,21 +290,16 @@ def photo_pairs(out_dir):
             img = cv2.resize(img, (img.shape[1] // factor, img.shape[0] // factor), interpolation=cv2.INTER_AREA)
         oy = int(np.clip(origin[0], PHOTO_MARGIN, img.shape[0] - side - PHOTO_MARGIN))
         ox = int(np.clip(origin[1], PHOTO_MARGIN, img.shape[1] - side - PHOTO_MARGIN))
-        ys, xs = np.mgrid[0:side, 0:side]
-        grid = np.stack([xs.ravel(), ys.ravel(), np.ones(xs.size)])
         for label, model, rot, scale, shear, shift, persp, sigmas in PHOTO_CLASSES:
             for sigma in sigmas:
                 for k in range(PHOTO_PAIRS):
                     h = random_transform(rng, side, rot, scale, shear, shift, persp)
-                    q = np.linalg.inv(h) @ grid
-                    coords = np.stack([q[1] / q[2] + oy, q[0] / q[2] + ox])
-                    mov = map_coordinates(img, coords, order=3, mode="reflect").reshape(side, side)
+                    mov = warp_spline(img, h, (side, side), (oy, ox))
                     ref = img[oy:oy + side, ox:ox + side]
                     paths = []
                     for tag, im in (("ref", ref), ("mov", mov)):
-                        im = np.clip(np.round(im + rng.normal(0.0, sigma, im.shape)), 0, 255).astype(np.uint8)
                         path_out = out_dir / f"photo_{len(extra)}_{tag}.png"
-                        cv2.imwrite(str(path_out), im)
+                        cv2.imwrite(str(path_out), noisy_8bit(im, rng, sigma))
                         paths.append(str(path_out))
                     extra.append({"id": f"{name}-{len(extra)}", "set": label, "model": model,
                                   "reference": paths[0], "moving": paths[1], "matrix": h.tolist(),
@@ -322,41 +319,41 @@ def main():
         tools.append(("OpenCV ECC multi-scale", ecc(True)))
     tools += [("OpenCV SIFT + RANSAC", sift_ransac), ("scikit-image phase correlation", skimage_phase)]
     cv2.setNumThreads(cv2.getNumberOfCPUs())
-    sets = []  # (set, model) in manifest order
-    for p in pairs:
-        if (p["set"], p["model"]) not in sets:
-            sets.append((p["set"], p["model"]))
-    results = {(s, m, t): [] for s, m in sets for t, _ in tools}
-    times = {(s, m, t): [] for s, m in sets for t, _ in tools}
+    sets = list(dict.fromkeys((p["set"], p["model"]) for p in pairs))  # manifest order
+    # per pair: {tool: eps_ms or None}, {tool: ms}
+    eps, times = [], []
     t_start = time.perf_counter()
     for p in pairs:
         rp, mp = root / p["reference"], root / p["moving"]
         ref, mov = load(rp), load(mp)
         truth = np.array(p["matrix"])
+        eps.append({})
+        times.append({})
         for name, fn in tools:
             t0 = time.perf_counter()
             try:
                 h = fn(p, rp, mp, ref, mov)
             except Exception:  # noqa: BLE001 - any peer failure counts as a failure
                 h = None
-            times[(p["set"], p["model"], name)].append((time.perf_counter() - t0) * 1e3)
+            times[-1][name] = (time.perf_counter() - t0) * 1e3
             ok = h is not None and np.all(np.isfinite(h))
-            results[(p["set"], p["model"], name)].append(eps_ms(h, truth, ref.shape) if ok else None)
+            eps[-1][name] = eps_ms(h, truth, ref.shape) if ok else None
     elapsed = time.perf_counter() - t_start
     if len(sys.argv) > 3:
-        per_pair = {}
-        for (s, m, t), r in results.items():
-            ids = [p["id"] for p in pairs if (p["set"], p["model"]) == (s, m)]
-            for i, e in zip(ids, r):
-                per_pair.setdefault(f"{s}/{i}", {})[t] = e
+        per_pair = {f"{p['set']}/{p['id']}": e for p, e in zip(pairs, eps)}
         pathlib.Path(sys.argv[3]).write_text(json.dumps(per_pair, indent=1))
+
+    def select(keep):
+        """The per-pair results of the pairs `keep` accepts."""
+        return [e for p, e in zip(pairs, eps) if keep(p)]
 
     print("| set | model | pairs | " + " | ".join(t for t, _ in tools) + " |")
     print("|---|---|---|" + "---|" * len(tools))
     for s, model in sets:
+        rows = select(lambda p: (p["set"], p["model"]) == (s, model))
         cells = []
         for t, _ in tools:
-            r = results[(s, model, t)]
+            r = [e[t] for e in rows]
             good = [e for e in r if e is not None]
             fails = len(r) - len(good)
             wrong = sum(e > WRONG_PX for e in good)
@@ -366,7 +363,7 @@ def main():
             if wrong:
                 cell += f" ({wrong} WRONG)"
             cells.append(cell)
-        print(f"| {s} | {model} | {len(results[(s, model, tools[0][0])])} | " + " | ".join(cells) + " |")
+        print(f"| {s} | {model} | {len(rows)} | " + " | ".join(cells) + " |")
     print()
     # the noise sets by sigma (affine and similarity pooled), medians only
     by_sigma = [t for t, _ in tools if "scikit" not in t]
@@ -378,19 +375,16 @@ def main():
     for s in noise_sets:
         sigmas = sorted({p["degradation"]["noise_sigma"] for p in pairs if p["set"] == s})
         for sg in sigmas:
+            rows = select(lambda p: p["set"] == s and p["model"] in ("affine", "similarity")
+                          and p["degradation"]["noise_sigma"] == sg)
             cells = []
             for t in by_sigma:
-                good = []
-                for m in ("affine", "similarity"):
-                    ids = [p for p in pairs if (p["set"], p["model"]) == (s, m)]
-                    good += [e for p, e in zip(ids, results.get((s, m, t), []))
-                             if e is not None and p["degradation"]["noise_sigma"] == sg]
+                good = [e[t] for e in rows if e[t] is not None]
                 cells.append(f"{np.median(good):.4f}" if good else "–")
-            n = sum(1 for p in pairs if p["set"] == s and p["degradation"]["noise_sigma"] == sg)
-            print(f"| {s} | {sg:g} | {n} | " + " | ".join(cells) + " |")
+            print(f"| {s} | {sg:g} | {len(rows)} | " + " | ".join(cells) + " |")
     print()
     print("Median time per pair (ms): " + ", ".join(
-        f"{t} {np.median([x for s, m in sets for x in times[(s, m, t)]]):.1f}" for t, _ in tools
+        f"{t} {np.median([x[t] for x in times]):.1f}" for t, _ in tools
     ) + f". {len(pairs)} pairs in {elapsed:.0f} s; OpenCV {cv2.__version__}, "
         f"{cv2.getNumberOfCPUs()} thread(s).")
 

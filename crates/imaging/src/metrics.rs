@@ -22,6 +22,8 @@
 //!
 //!   over the `N = W H` pixel centres `x = (col, row)` of the reference grid, after
 //!   homogeneous division.
+//! * [`correlation`]: the (Pearson) correlation coefficient of paired samples, for
+//!   callers that choose the pairs themselves (an overlap, a strided grid).
 //!
 //! Sums are accumulated in `f64` in a fixed order, so every metric is bit-for-bit
 //! reproducible whatever the thread count.
@@ -251,6 +253,29 @@ pub fn ssim_map(a: ArrayView2<'_, f32>, b: ArrayView2<'_, f32>, params: &SsimPar
             }
         });
     Ok(map)
+}
+
+/// The correlation coefficient `cov(a, b) / (σa σb)` of the paired samples, summed in
+/// `f64` in the order given; `None` for fewer than two pairs or when either side has no
+/// variance.
+///
+/// ```
+/// let c = imaging::metrics::correlation([(1.0, 2.0), (2.0, 4.1), (3.0, 6.0)]).unwrap();
+/// assert!(c > 0.99);
+/// assert_eq!(imaging::metrics::correlation([(1.0, 5.0), (2.0, 5.0)]), None);
+/// ```
+pub fn correlation(pairs: impl IntoIterator<Item = (f64, f64)>) -> Option<f64> {
+    let (mut n, mut sa, mut sb, mut saa, mut sbb, mut sab) = (0.0f64, 0.0, 0.0, 0.0, 0.0, 0.0);
+    for (a, b) in pairs {
+        n += 1.0;
+        sa += a;
+        sb += b;
+        saa += a * a;
+        sbb += b * b;
+        sab += a * b;
+    }
+    let (va, vb) = (saa - sa * sa / n, sbb - sb * sb / n);
+    (n >= 2.0 && va > 0.0 && vb > 0.0).then(|| (sab - sa * sb / n) / (va * vb).sqrt())
 }
 
 /// The mean shift error `eps_ms` of thesis eq 3.19 between an estimated and a true

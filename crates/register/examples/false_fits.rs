@@ -52,13 +52,7 @@ fn main() {
             let big = render(scene, (SIDE + 2 * PAD, SIDE + 2 * PAD), seed).expect("render");
             let reference = warp(big.view(), &crop, (SIDE, SIDE), &opts).expect("warp").image;
             for (k, &(deg, s, tx, ty)) in MOTIONS.iter().enumerate() {
-                let (a, b) = (s * deg.to_radians().cos(), s * deg.to_radians().sin());
-                let truth = Transform::from_matrix([
-                    [a, -b, c - a * c + b * c + tx],
-                    [b, a, c - b * c - a * c + ty],
-                    [0.0, 0.0, 1.0],
-                ])
-                .expect("transform");
+                let truth = Transform::similarity(s, deg.to_radians(), tx, ty).about_point(c, c);
                 let inv = truth.inverse().expect("invertible");
                 let moving = warp(big.view(), &crop.compose(&inv), (SIDE, SIDE), &opts)
                     .expect("warp")

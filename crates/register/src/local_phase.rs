@@ -203,11 +203,12 @@ pub struct PhaseConfig {
     /// ([`PhaseConfig::illumination_sigma`]) and aligned, correlate below this
     /// (default 0.8; measured at most one pyramid level down) gets a second opinion:
     /// [`register_phase`] also runs from the other initialisations and keeps the fit
-    /// under which the images correlate best; -1 disables. Correct fits on the
-    /// benchmark sets of `cargo xtask datasets` correlate at 0.90–1.0 (noise, varying
-    /// blur, uneven light, JPEG), false fits that the iterations settled on from a
-    /// poor start (a rotation or scale beyond the translation correlation's reach) at
-    /// -0.03–0.65. On 360 rotated and scaled views of procedural scenes
+    /// under which the images correlate best; -1 disables. Correct fits, even under
+    /// strong noise, varying blur, uneven light and JPEG, correlate well above it; a
+    /// false fit that the iterations settled on from a poor start (a rotation or
+    /// scale beyond the translation correlation's reach) leaves the images largely
+    /// unrelated. The registration tables of `cargo xtask tables` are unchanged by
+    /// it; on 360 rotated and scaled views of procedural scenes
     /// (`cargo run --release -p register --example false_fits`) it turns 16 silent
     /// wrong answers into 0.
     pub second_opinion_correlation: f64,
@@ -1192,25 +1193,13 @@ fn aligned_correlation(
     let Some(mask) = w.mask else {
         return Ok(0.0);
     };
-    let pairs = || {
-        reference
-            .iter()
-            .zip(w.image.iter())
-            .zip(mask.iter())
-            .filter(|(_, inside)| **inside)
-            .map(|((&a, &b), _)| (a as f64, b as f64))
-    };
-    let (n, sa, sb) = pairs().fold((0.0, 0.0, 0.0), |(n, sa, sb), (a, b)| (n + 1.0, sa + a, sb + b));
-    if n < 2.0 {
-        return Ok(0.0);
-    }
-    let (ma, mb) = (sa / n, sb / n);
-    let (sab, saa, sbb) = pairs().fold((0.0, 0.0, 0.0), |(sab, saa, sbb), (a, b)| {
-        let (x, y) = (a - ma, b - mb);
-        (sab + x * y, saa + x * x, sbb + y * y)
-    });
-    let d = (saa * sbb).sqrt();
-    Ok(if d > 0.0 { sab / d } else { 0.0 })
+    let pairs = reference
+        .iter()
+        .zip(w.image.iter())
+        .zip(mask.iter())
+        .filter(|(_, inside)| **inside)
+        .map(|((&a, &b), _)| (a as f64, b as f64));
+    Ok(imaging::metrics::correlation(pairs).unwrap_or(0.0))
 }
 
 /// Largest initial shift accepted from the coarse initialisation, as a fraction of

@@ -90,33 +90,22 @@ pub struct ScaleEstimate {
 fn correlation(reference: &ArrayView2<'_, f32>, moving: &ArrayView2<'_, f32>, s: f64, stride: usize) -> f64 {
     let (rows, cols) = reference.dim();
     let (cx, cy) = ((cols as f64 - 1.0) / 2.0, (rows as f64 - 1.0) / 2.0);
-    let (mut n, mut sa, mut sb, mut saa, mut sbb, mut sab) = (0.0f64, 0.0f64, 0.0, 0.0, 0.0, 0.0);
-    for y in (0..rows).step_by(stride) {
-        let ym = cy + s * (y as f64 - cy);
-        if ym < 0.0 || ym > (rows - 1) as f64 {
-            continue;
-        }
-        for x in (0..cols).step_by(stride) {
-            let xm = cx + s * (x as f64 - cx);
-            if xm < 0.0 || xm > (cols - 1) as f64 {
-                continue;
-            }
-            let a = reference[[y, x]] as f64;
-            let b = sample(moving, xm, ym, Interpolation::Bilinear, Border::Replicate) as f64;
-            n += 1.0;
-            sa += a;
-            sb += b;
-            saa += a * a;
-            sbb += b * b;
-            sab += a * b;
-        }
-    }
-    let va = saa - sa * sa / n;
-    let vb = sbb - sb * sb / n;
-    if n < 2.0 || !(va > 0.0 && vb > 0.0) {
-        return f64::NEG_INFINITY;
-    }
-    (sab - sa * sb / n) / (va * vb).sqrt()
+    let inside = |v: f64, n: usize| (0.0..=(n - 1) as f64).contains(&v);
+    let pairs = (0..rows)
+        .step_by(stride)
+        .map(|y| (y, cy + s * (y as f64 - cy)))
+        .filter(|&(_, ym)| inside(ym, rows))
+        .flat_map(|(y, ym)| {
+            (0..cols)
+                .step_by(stride)
+                .map(move |x| (x, cx + s * (x as f64 - cx)))
+                .filter(move |&(_, xm)| inside(xm, cols))
+                .map(move |(x, xm)| {
+                    let b = sample(moving, xm, ym, Interpolation::Bilinear, Border::Replicate);
+                    (reference[[y, x]] as f64, b as f64)
+                })
+        });
+    imaging::metrics::correlation(pairs).unwrap_or(f64::NEG_INFINITY)
 }
 
 /// The scale `s` of `x_mov = c + s (x_ref - c)` with the best correlation (see the
