@@ -15,9 +15,10 @@
 //! is the thesis's unregularised robust L1 reconstruction after Farsiu et al. (its
 //! Table 3.3 setting), which amplifies noise on noisy bursts. The imaging model's PSF
 //! is a Gaussian of `--psf SIGMA` HR pixels; by default (`--psf auto`) its width is
-//! estimated from the frames' power spectrum and 0.7 of the fitted blur is used
-//! (`srrecon::blind_psf`: an assumed PSF wider than the real one makes the result
-//! ring, a narrower one only leaves part of the blur in; JSON `psf`); `--blur-field`
+//! estimated from the frames' power spectrum and 0.7 of the fitted blur is used, at
+//! most 1.3 times the blur fitted on the sharpest textured tile (`srrecon::blind_psf`:
+//! an assumed PSF wider than the real one makes the result ring, a narrower one only
+//! leaves part of the blur in; JSON `psf`); `--blur-field`
 //! estimates how each frame's blur varies around it over the image (`srrecon::blur_field`);
 //! `--cross-validate` chooses the map solver's regularisation weight per burst by
 //! cross-validation over the frames (`srrecon::map`, 3–12 times the time). Each
@@ -132,9 +133,10 @@ pub struct SuperresArgs {
     #[arg(long, value_name = "SIGMA")]
     pub noise: Option<f64>,
     /// Gaussian PSF of the imaging model: standard deviation in output (HR) pixels, or
-    /// `auto` to estimate it from the frames' spectrum and use 0.7 of the fitted blur
-    /// (`auto:FRACTION` for another fraction; a PSF assumed too wide makes the result
-    /// ring, one too narrow only leaves part of the blur in)
+    /// `auto` to estimate it from the frames' spectrum and use 0.7 of the fitted blur,
+    /// the fit bounded by the sharpest textured part of the frames (`auto:FRACTION` for
+    /// another fraction; a PSF assumed too wide makes the result ring, one too narrow
+    /// only leaves part of the blur in)
     #[arg(long = "psf", value_name = "SIGMA|auto[:FRACTION]", default_value = "auto", value_parser = parse_psf)]
     pub psf: PsfChoice,
     /// Estimate a smoothly varying blur per frame around the PSF (frames blurred
@@ -393,6 +395,7 @@ pub fn run(args: &SuperresArgs) -> CliResult<()> {
                 "sigma": e.psf_sigma,
                 "source": "estimated",
                 "estimated_total_sigma": e.total_sigma,
+                "sharpest_tile_sigma": e.sharpest_tile_sigma,
                 "spectral_exponent": e.spectral_exponent,
                 "fit_rms": e.fit_rms,
             }),

@@ -203,11 +203,17 @@ fn superres_estimates_the_psf_by_default() {
     let psf = &v["psf"];
     assert_eq!(psf["source"], "estimated", "{psf}");
     let used = psf["sigma"].as_f64().unwrap();
-    let total = psf["estimated_total_sigma"].as_f64().unwrap();
-    assert!((used - 0.7 * total).abs() < 1e-9 && used <= 0.4, "{psf}");
+    // 0.7 of the fit, itself at most 1.3 times the sharpest textured tile's
+    let bounded = |p: &serde_json::Value| {
+        let total = p["estimated_total_sigma"].as_f64().unwrap();
+        p["sharpest_tile_sigma"]
+            .as_f64()
+            .map_or(total, |t| total.min(1.3 * t))
+    };
+    assert!((used - 0.7 * bounded(psf)).abs() < 1e-9 && used <= 0.4, "{psf}");
     let (vf, _) = run(&["--psf", "auto:0.5"]);
     let half = vf["psf"]["sigma"].as_f64().unwrap();
-    assert!((half - 0.5 * vf["psf"]["estimated_total_sigma"].as_f64().unwrap()).abs() < 1e-9);
+    assert!((half - 0.5 * bounded(&vf["psf"])).abs() < 1e-9);
     let (v1, e_fixed) = run(&["--psf", "1"]);
     assert_eq!(v1["psf"], serde_json::json!({"sigma": 1.0, "source": "given"}));
     let lr0 = imaging::io::load_grey(&frames[0]).unwrap();

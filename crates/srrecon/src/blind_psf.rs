@@ -52,6 +52,41 @@
 //! only the procedural column, through its `texture` bursts: the `blind_psf` example
 //! now gives 0.733 at 0.7 (4 above bicubic), 0.936 with σ 1, 0.621 with the true PSF;
 //! the photographs and the ch 3.7.3 sets are unchanged.)
+//!
+//! # The sharpest tile
+//!
+//! The table's worst cases are scenes that are soft themselves: the whole-frame
+//! spectrum cannot tell their softness from lens blur. But blur adds in quadrature —
+//! the total blur a part of the frame shows is the lens's plus that part's own
+//! softness — so the sharpest part of the frames bounds the lens's blur from above.
+//! With [`BlindPsfConfig::tiles`] (on by default) the frames (the same centred crop)
+//! are cut into a grid of about 4 x 4 tiles ([`TileBound`]: side the crop's over 4, at
+//! least 32 LR pixels), each tile's periodogram averaged over the frames and fitted
+//! with the burst's noise floor; tiles whose Laplacian is not well above the noise's
+//! (flat sky fits any width) or whose spectrum the model does not fit (periodic
+//! structure) are left out, and the fitted width is capped at [`TileBound::slack`]
+//! (1.3) times the smallest tile width, since single-tile fits scatter and their
+//! minimum is biased low. Where the tiles agree the cap lies above the whole-frame
+//! fit and changes nothing (the ch 3.7.3 sets below); random-phase texture, whose
+//! Laplacian the single-frame noise estimate reads as noise, has no qualifying tile.
+//! Same families, same commands:
+//!
+//! | fraction, with the tile bound | photographs (120) | ch 3.7.3 sets (6) | procedural scenes (48) |
+//! |---:|---:|---:|---:|
+//! | 0.6 | 0.676 (worst 1.16, 2 above) | 0.851 | 0.727 (worst 0.98, 0 above) |
+//! | **0.7** | 0.668 (worst 1.23, 3 above) | 0.784 | 0.711 (worst 1.26, 1 above) |
+//! | 0.8 | 0.669 (worst 1.46, 4 above) | 0.722 | 0.763 (worst 1.73, 6 above) |
+//! | 0.7 without the bound | 0.700 (worst 2.50, 6 above) | 0.784 | 0.733 (worst 1.50, 4 above) |
+//!
+//! With the CLI's registration instead of the true transforms
+//! (`xtask/studies/psf_photos.py --register --policies auto`) the photographs go from
+//! 0.768 (worst 2.51, 6 above bicubic) to 0.738 (worst 1.24, 2 above). The bound's
+//! parameters are not sharp: minimum texture 2 or 4 instead of 3, tiles of at least
+//! 48 pixels, fit RMS up to 0.8 or a slack of 1.15 each gave the photographs
+//! 0.665–0.684, the procedural scenes 0.680–0.720 and the ch 3.7.3 sets 0.784–0.800
+//! (scratch runs of an earlier draft, tiles from the corner). The cost is a spectrum fit per tile: 33 instead of 25
+//! ms for 8 frames of 128 x 96, unchanged at about 105 ms for 8 of 512 x 512 (`cargo
+//! bench -p srrecon -- blind_psf`).
 
 use imaging::Image;
 use ndarray::ArrayView2;
@@ -106,6 +141,43 @@ pub struct BlindPsfConfig {
     /// Fraction of the fitted width the reconstruction's PSF gets, in [0, 1] (module
     /// docs). Default 0.7.
     pub deblur_fraction: f64,
+    /// Bound of the fitted width by the sharpest textured tile (module docs); `None`
+    /// leaves the whole-frame fit alone. Default `Some(TileBound::default())`.
+    pub tiles: Option<TileBound>,
+}
+
+/// Parameters of the sharpest-tile bound of [`estimate_blur`] (module docs).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TileBound {
+    /// Tiles per side of the grid (>= 2): the tile side is the frame's crop side over
+    /// this, so that the bound is a minimum over about `grid²` tiles whatever the
+    /// frame size. Default 4.
+    pub grid: usize,
+    /// Smallest tile side, LR pixels (>= 16); fewer tiles a side on small frames, and
+    /// no bound below two. Default 32.
+    pub min_side: usize,
+    /// A tile counts as textured when the RMS of its 4-neighbour Laplacian is at
+    /// least this multiple of the noise's own (`sqrt(20) σ`; the given noise level or
+    /// the single-frame estimate). Flat tiles (sky, walls) fit any width. Default 3.
+    pub min_texture: f64,
+    /// Tiles whose fit leaves an RMS log-ratio above this are left out (periodic
+    /// structure, spectra far from a power law). Default 0.6.
+    pub max_fit_rms: f64,
+    /// The fitted width is at most this multiple of the sharpest tile's (>= 1): tile
+    /// fits scatter, and their minimum is biased low. Default 1.3.
+    pub slack: f64,
+}
+
+impl Default for TileBound {
+    fn default() -> Self {
+        Self {
+            grid: 4,
+            min_side: 32,
+            min_texture: 3.0,
+            max_fit_rms: 0.6,
+            slack: 1.3,
+        }
+    }
 }
 
 impl Default for BlindPsfConfig {
@@ -120,6 +192,7 @@ impl Default for BlindPsfConfig {
             exponent_range: (0.5, 4.0),
             exponent_step: 0.1,
             deblur_fraction: 0.7,
+            tiles: Some(TileBound::default()),
         }
     }
 }
@@ -171,6 +244,23 @@ impl BlindPsfConfig {
         if !(0.0..=1.0).contains(&self.deblur_fraction) {
             return bad("deblur_fraction", self.deblur_fraction, "must be in [0, 1]");
         }
+        if let Some(t) = &self.tiles {
+            if t.grid < 2 {
+                return bad("tiles.grid", t.grid as f64, "must be >= 2");
+            }
+            if t.min_side < MIN_SIDE {
+                return bad("tiles.min_side", t.min_side as f64, "must be >= 16");
+            }
+            if !(t.min_texture.is_finite() && t.min_texture >= 0.0) {
+                return bad("tiles.min_texture", t.min_texture, "must be finite and >= 0");
+            }
+            if !(t.max_fit_rms.is_finite() && t.max_fit_rms > 0.0) {
+                return bad("tiles.max_fit_rms", t.max_fit_rms, "must be finite and > 0");
+            }
+            if !(t.slack.is_finite() && t.slack >= 1.0) {
+                return bad("tiles.slack", t.slack, "must be finite and >= 1");
+            }
+        }
         Ok(())
     }
 }
@@ -188,8 +278,12 @@ pub struct BlurEstimate {
     /// RMS log-ratio of the binned periodogram and the fitted model (0: perfect fit;
     /// above about 0.5 the spectrum is far from the model and the width less certain).
     pub fit_rms: f64,
-    /// Standard deviation of the PSF for the reconstruction: `deblur_fraction` of
-    /// `total_sigma`, HR pixels.
+    /// Total blur fitted on the sharpest textured tile ([`BlindPsfConfig::tiles`]),
+    /// HR pixels; `None` without the bound, on frames too small for it, or with no
+    /// textured tile.
+    pub sharpest_tile_sigma: Option<f64>,
+    /// Standard deviation of the PSF for the reconstruction, HR pixels:
+    /// `deblur_fraction x min(total_sigma, slack x sharpest_tile_sigma)`.
     pub psf_sigma: f64,
 }
 
@@ -220,7 +314,8 @@ impl BlurEstimate {
 /// let refs: Vec<_> = frames.iter().collect();
 /// let est = estimate_blur(&refs, 2.0, None, &BlindPsfConfig::default()).unwrap();
 /// assert!((est.total_sigma - 1.5).abs() <= 0.3, "{est:?}");
-/// // the reconstruction gets `deblur_fraction` (0.7) of it
+/// // the reconstruction gets `deblur_fraction` (0.7) of it (the sharpest tile
+/// // agrees with the whole frame here, so the bound leaves it)
 /// assert!((est.psf_sigma - 0.7 * est.total_sigma).abs() < 1e-12);
 /// ```
 pub fn estimate_blur(
@@ -273,9 +368,45 @@ pub fn estimate_blur(
         }
     };
 
-    let spectra: Vec<(Vec<f64>, Vec<usize>)> = usable
+    let crops: Vec<ArrayView2<'_, f32>> = usable.iter().map(|f| crop(f.view(), config.max_side)).collect();
+    let fit = fit_views(&crops, scale, &floors, config).ok_or_else(|| Error::InvalidParameter {
+        name: "frame side",
+        value: first.nrows().min(first.ncols()) as f64,
+        reason: "too few frequencies in the band for a blind PSF estimate",
+    })?;
+    // the texture test needs the noise level itself: the given one, or the
+    // single-frame estimate (an upper bound, so the test errs towards fewer tiles)
+    let texture_noise = noise_floor(noise_sigma).sqrt();
+    let sharpest_tile_sigma = config
+        .tiles
+        .as_ref()
+        .and_then(|t| sharpest_tile(&crops, scale, fit.floor, texture_noise, t, config));
+    let bounded = sharpest_tile_sigma.map_or(fit.sigma, |s| {
+        fit.sigma
+            .min(config.tiles.as_ref().map_or(f64::INFINITY, |t| t.slack) * s)
+    });
+    Ok(BlurEstimate {
+        total_sigma: fit.sigma,
+        spectral_exponent: fit.exponent,
+        noise_sigma: if given { noise_sigma } else { fit.floor.sqrt() },
+        fit_rms: fit.rms,
+        sharpest_tile_sigma,
+        psf_sigma: config.deblur_fraction * bounded,
+    })
+}
+
+/// Fits the spectrum model to the mean periodogram of `views` (all of the same size);
+/// `None` when fewer than four bins of the band hold frequencies.
+fn fit_views(
+    views: &[ArrayView2<'_, f32>],
+    scale: f64,
+    floors: &[f64],
+    config: &BlindPsfConfig,
+) -> Option<Fit> {
+    let first = views.first()?;
+    let spectra: Vec<(Vec<f64>, Vec<usize>)> = views
         .par_iter()
-        .map(|f| binned_periodogram(crop(f.view(), config.max_side), config))
+        .map(|f| binned_periodogram(f.view(), config))
         .collect();
     let mut power = vec![0.0; config.bins];
     let mut counts = vec![0usize; config.bins];
@@ -286,7 +417,7 @@ pub fn estimate_blur(
         }
     }
     let mut observed = Vec::with_capacity(config.bins);
-    let model = AliasModel::new(crop(first.view(), config.max_side).dim(), scale, config);
+    let model = AliasModel::new(first.dim(), scale, config);
     let mut samples = Vec::with_capacity(config.bins);
     for (b, s) in model.bins.into_iter().enumerate() {
         if counts[b] > 0 && !s.is_empty() {
@@ -298,20 +429,70 @@ pub fn estimate_blur(
         }
     }
     if observed.len() < 4 {
-        return Err(Error::InvalidParameter {
-            name: "frame side",
-            value: first.nrows().min(first.ncols()) as f64,
-            reason: "too few frequencies in the band for a blind PSF estimate",
-        });
+        return None;
     }
-    let fit = fit_spectrum(&observed, &samples, &floors, config);
-    Ok(BlurEstimate {
-        total_sigma: fit.sigma,
-        spectral_exponent: fit.exponent,
-        noise_sigma: if given { noise_sigma } else { fit.floor.sqrt() },
-        fit_rms: (fit.error / observed.len() as f64).sqrt(),
-        psf_sigma: config.deblur_fraction * fit.sigma,
-    })
+    let mut fit = fit_spectrum(&observed, &samples, floors, config);
+    fit.rms = (fit.error / observed.len() as f64).sqrt();
+    Some(fit)
+}
+
+/// The smallest total blur fitted on a textured tile of the burst ([`TileBound`]):
+/// the frames (same-size crops) cut into a centred grid of tiles, each tile's
+/// periodogram averaged over the frames and fitted with the burst's noise floor.
+/// `None` when the crops are too small for two tiles a side or no tile qualifies.
+fn sharpest_tile(
+    crops: &[ArrayView2<'_, f32>],
+    scale: f64,
+    floor: f64,
+    noise: f64,
+    tiles: &TileBound,
+    config: &BlindPsfConfig,
+) -> Option<f64> {
+    let dim = crops.first()?.dim();
+    let same: Vec<&ArrayView2<'_, f32>> = crops.iter().filter(|c| c.dim() == dim).collect();
+    let layout = |n: usize| -> Option<(usize, usize, usize)> {
+        let side = (n / tiles.grid).max(tiles.min_side);
+        let count = (n / side).min(tiles.grid);
+        (count >= 2).then_some((side, count, (n - count * side) / 2))
+    };
+    let ((sy, ny, oy), (sx, nx, ox)) = (layout(dim.0)?, layout(dim.1)?);
+    let positions: Vec<(usize, usize)> = (0..ny)
+        .flat_map(|i| (0..nx).map(move |j| (oy + i * sy, ox + j * sx)))
+        .collect();
+    // the noise alone gives a 4-neighbour Laplacian of RMS sqrt(20) noise
+    let noise_laplacian = 20.0 * noise * noise;
+    positions
+        .par_iter()
+        .filter_map(|&(y, x)| {
+            let views: Vec<ArrayView2<'_, f32>> = same
+                .iter()
+                .map(|c| c.slice(ndarray::s![y..y + sy, x..x + sx]))
+                .collect();
+            let energy = views.iter().map(|v| laplacian_energy(*v)).sum::<f64>() / views.len() as f64;
+            if energy < tiles.min_texture * tiles.min_texture * noise_laplacian {
+                return None;
+            }
+            let fit = fit_views(&views, scale, &[floor], config)?;
+            (fit.rms <= tiles.max_fit_rms).then_some(fit.sigma)
+        })
+        .reduce_with(f64::min)
+}
+
+/// Mean square of the 4-neighbour Laplacian over the interior of `v` (0 if it has
+/// none).
+fn laplacian_energy(v: ArrayView2<'_, f32>) -> f64 {
+    let (h, w) = v.dim();
+    if h < 3 || w < 3 {
+        return 0.0;
+    }
+    let mut sum = 0.0;
+    for y in 1..h - 1 {
+        for x in 1..w - 1 {
+            let l = 4.0 * v[[y, x]] - v[[y - 1, x]] - v[[y + 1, x]] - v[[y, x - 1]] - v[[y, x + 1]];
+            sum += (l as f64) * (l as f64);
+        }
+    }
+    sum / ((h - 2) * (w - 2)) as f64
 }
 
 /// A centred crop of at most `side` x `side`.
@@ -443,6 +624,8 @@ struct Fit {
     exponent: f64,
     floor: f64,
     error: f64,
+    /// RMS log-ratio per bin (set by [`fit_views`]).
+    rms: f64,
 }
 
 /// Grid search over `(σ, β, floor)`, the amplitude fitted per point: first on a grid
@@ -495,6 +678,7 @@ fn search(
         exponent: exponents.first().copied().unwrap_or(0.0),
         floor: floors.first().copied().unwrap_or(QUANTISATION_VARIANCE),
         error: f64::INFINITY,
+        rms: f64::NAN,
     };
     sigmas
         .par_iter()
@@ -519,6 +703,7 @@ fn search(
                             exponent,
                             floor,
                             error,
+                            rms: f64::NAN,
                         };
                     }
                 }
@@ -641,17 +826,70 @@ mod tests {
                 let refs: Vec<&Image> = frames.iter().collect();
                 let est = estimate_blur(&refs, scale, None, &BlindPsfConfig::default()).unwrap();
                 println!(
-                    "x{scale} noise {noise} sigma {sigma}: fitted {:.2} (beta {:.1}, rms {:.3}, noise {:.2})",
-                    est.total_sigma, est.spectral_exponent, est.fit_rms, est.noise_sigma
+                    "x{scale} noise {noise} sigma {sigma}: fitted {:.2} (beta {:.1}, rms {:.3}, noise {:.2}, sharpest tile {:?})",
+                    est.total_sigma,
+                    est.spectral_exponent,
+                    est.fit_rms,
+                    est.noise_sigma,
+                    est.sharpest_tile_sigma
                 );
                 assert!(
                     (est.total_sigma - sigma).abs() <= 0.2,
                     "x{scale} sigma {sigma}: {est:?}"
                 );
                 assert!((est.spectral_exponent - 2.0).abs() <= 0.5, "{est:?}");
-                assert!((est.psf_sigma - 0.7 * est.total_sigma).abs() < 1e-12);
+                // a scene of the same statistics everywhere: the sharpest tile is
+                // no sharper than the tiles' scatter, and the bound leaves the fit
+                let bounded = est
+                    .sharpest_tile_sigma
+                    .map_or(est.total_sigma, |t| est.total_sigma.min(1.3 * t));
+                assert!((est.psf_sigma - 0.7 * bounded).abs() < 1e-12, "{est:?}");
+                assert!(est.psf_sigma >= 0.8 * 0.7 * est.total_sigma, "{est:?}");
             }
         }
+    }
+
+    #[test]
+    fn a_soft_scene_with_sharp_detail_is_not_deblurred_beyond_the_detail() {
+        const DETAIL_CONTRAST: f32 = 0.25;
+        // a scene of edges and texture softened by sigma 1.5 HR px except one quarter, imaged
+        // without blur: the whole-frame fit reads the softness as lens blur, the
+        // sharp quarter's tiles show that the lens has little
+        let n = 384;
+        let sharp = imaging::scenes::render(imaging::scenes::Scene::Mixed, (n, n), 5).unwrap();
+        let soft = imaging::blur::gaussian_blur(sharp.view(), 2.0).unwrap();
+        let scene = Array2::from_shape_fn((n, n), |(y, x)| {
+            if y < n / 2 && x < n / 2 {
+                128.0 + DETAIL_CONTRAST * (sharp[[y, x]] - 128.0)
+            } else {
+                soft[[y, x]]
+            }
+        });
+        let model = ForwardModel {
+            frames: 6,
+            scale: 2.0,
+            psf: Psf::None,
+            noise_sigma: 1.0,
+            seed: 3,
+            ..Default::default()
+        };
+        let frames = model.simulate(scene.view()).unwrap().frames;
+        let refs: Vec<&Image> = frames.iter().collect();
+        let bounded = estimate_blur(&refs, 2.0, None, &BlindPsfConfig::default()).unwrap();
+        let unbounded = BlindPsfConfig {
+            tiles: None,
+            ..BlindPsfConfig::default()
+        };
+        let whole = estimate_blur(&refs, 2.0, None, &unbounded).unwrap();
+        println!("bounded {bounded:?}\nwhole frame {whole:?}");
+        assert_eq!(whole.sharpest_tile_sigma, None);
+        assert!((whole.psf_sigma - 0.7 * whole.total_sigma).abs() < 1e-12);
+        assert_eq!(bounded.total_sigma, whole.total_sigma);
+        let tile = bounded.sharpest_tile_sigma.unwrap();
+        // the simulator's resampling adds about 0.35 HR px of blur of its own
+        assert!(tile <= 0.6, "{bounded:?}");
+        assert!(whole.total_sigma >= 1.5 * tile, "{whole:?}");
+        assert!(bounded.psf_sigma <= 0.7 * 1.3 * tile + 1e-12, "{bounded:?}");
     }
 
     #[test]
@@ -736,6 +974,41 @@ mod tests {
             },
             BlindPsfConfig {
                 deblur_fraction: 1.5,
+                ..cfg
+            },
+            BlindPsfConfig {
+                tiles: Some(TileBound {
+                    grid: 1,
+                    ..TileBound::default()
+                }),
+                ..cfg
+            },
+            BlindPsfConfig {
+                tiles: Some(TileBound {
+                    min_side: 8,
+                    ..TileBound::default()
+                }),
+                ..cfg
+            },
+            BlindPsfConfig {
+                tiles: Some(TileBound {
+                    min_texture: f64::NAN,
+                    ..TileBound::default()
+                }),
+                ..cfg
+            },
+            BlindPsfConfig {
+                tiles: Some(TileBound {
+                    max_fit_rms: 0.0,
+                    ..TileBound::default()
+                }),
+                ..cfg
+            },
+            BlindPsfConfig {
+                tiles: Some(TileBound {
+                    slack: 0.9,
+                    ..TileBound::default()
+                }),
                 ..cfg
             },
         ] {

@@ -55,9 +55,10 @@
 //! - [`blind_psf`]: the PSF's width estimated from the frames' power spectrum (a
 //!   power-law scene through a Gaussian PSF, aliases folded in) for bursts whose blur
 //!   is not known; 0.7 of the fitted blur is used, since a PSF assumed too wide makes
-//!   the result ring while one too narrow only leaves blur in
+//!   the result ring while one too narrow only leaves blur in, and the fit is bounded
+//!   by the sharpest textured tile's, so that a soft scene does not read as lens blur
 //!   ([`PipelineConfig::blind_psf`], the CLI's default `--psf auto`; on 48 bursts of
-//!   other scenes at x2 with blur from none to σ 2 HR px, 0.73x bicubic against 0.94x
+//!   other scenes at x2 with blur from none to σ 2 HR px, 0.71x bicubic against 0.94x
 //!   for a fixed σ 1, `examples/blind_psf.rs`; figures for photographs in the module).
 //! - [`reconstruct()`] / [`reconstruct_with`]: the whole reconstruction from known transforms, with per-frame
 //!   illumination compensation and down-weighting / dropping of frames the model does
