@@ -84,9 +84,9 @@
 //! parameters are not sharp: minimum texture 2 or 4 instead of 3, tiles of at least
 //! 48 pixels, fit RMS up to 0.8 or a slack of 1.15 each gave the photographs
 //! 0.665–0.684, the procedural scenes 0.680–0.720 and the ch 3.7.3 sets 0.784–0.800
-//! (scratch runs of an earlier draft, tiles from the corner). The cost is a spectrum fit per tile: 33 instead of 25
-//! ms for 8 frames of 128 x 96, unchanged at about 105 ms for 8 of 512 x 512 (`cargo
-//! bench -p srrecon -- blind_psf`).
+//! (scratch runs of an earlier draft, tiles from the corner). The cost is a spectrum
+//! fit per tile: 33 instead of 25 ms for 8 frames of 128 x 96, about 108 ms either way
+//! for 8 of 512 x 512 (`cargo bench -p srrecon -- blind_psf`).
 
 use imaging::Image;
 use ndarray::ArrayView2;
