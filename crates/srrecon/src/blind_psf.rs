@@ -369,40 +369,41 @@ pub fn estimate_blur(
     };
 
     let crops: Vec<ArrayView2<'_, f32>> = usable.iter().map(|f| crop(f.view(), config.max_side)).collect();
-    let fit = fit_views(&crops, scale, &floors, config).ok_or_else(|| Error::InvalidParameter {
-        name: "frame side",
-        value: first.nrows().min(first.ncols()) as f64,
-        reason: "too few frequencies in the band for a blind PSF estimate",
-    })?;
+    let (fit, fit_rms) =
+        fit_views(&crops, scale, &floors, config).ok_or_else(|| Error::InvalidParameter {
+            name: "frame side",
+            value: first.nrows().min(first.ncols()) as f64,
+            reason: "too few frequencies in the band for a blind PSF estimate",
+        })?;
     // the texture test needs the noise level itself: the given one, or the
     // single-frame estimate (an upper bound, so the test errs towards fewer tiles)
     let texture_noise = noise_floor(noise_sigma).sqrt();
-    let sharpest_tile_sigma = config
-        .tiles
-        .as_ref()
-        .and_then(|t| sharpest_tile(&crops, scale, fit.floor, texture_noise, t, config));
-    let bounded = sharpest_tile_sigma.map_or(fit.sigma, |s| {
-        fit.sigma
-            .min(config.tiles.as_ref().map_or(f64::INFINITY, |t| t.slack) * s)
-    });
+    let (sharpest_tile_sigma, bounded) = match &config.tiles {
+        Some(t) => {
+            let s = sharpest_tile(&crops, scale, fit.floor, texture_noise, t, config);
+            (s, s.map_or(fit.sigma, |s| fit.sigma.min(t.slack * s)))
+        }
+        None => (None, fit.sigma),
+    };
     Ok(BlurEstimate {
         total_sigma: fit.sigma,
         spectral_exponent: fit.exponent,
         noise_sigma: if given { noise_sigma } else { fit.floor.sqrt() },
-        fit_rms: fit.rms,
+        fit_rms,
         sharpest_tile_sigma,
         psf_sigma: config.deblur_fraction * bounded,
     })
 }
 
-/// Fits the spectrum model to the mean periodogram of `views` (all of the same size);
-/// `None` when fewer than four bins of the band hold frequencies.
+/// Fits the spectrum model to the mean periodogram of `views` (all of the same size):
+/// the fit and its RMS log-ratio per bin; `None` when fewer than four bins of the band
+/// hold frequencies.
 fn fit_views(
     views: &[ArrayView2<'_, f32>],
     scale: f64,
     floors: &[f64],
     config: &BlindPsfConfig,
-) -> Option<Fit> {
+) -> Option<(Fit, f64)> {
     let first = views.first()?;
     let spectra: Vec<(Vec<f64>, Vec<usize>)> = views
         .par_iter()
@@ -431,9 +432,8 @@ fn fit_views(
     if observed.len() < 4 {
         return None;
     }
-    let mut fit = fit_spectrum(&observed, &samples, floors, config);
-    fit.rms = (fit.error / observed.len() as f64).sqrt();
-    Some(fit)
+    let fit = fit_spectrum(&observed, &samples, floors, config);
+    Some((fit, (fit.error / observed.len() as f64).sqrt()))
 }
 
 /// The smallest total blur fitted on a textured tile of the burst ([`TileBound`]):
@@ -472,8 +472,8 @@ fn sharpest_tile(
             if energy < tiles.min_texture * tiles.min_texture * noise_laplacian {
                 return None;
             }
-            let fit = fit_views(&views, scale, &[floor], config)?;
-            (fit.rms <= tiles.max_fit_rms).then_some(fit.sigma)
+            let (fit, rms) = fit_views(&views, scale, &[floor], config)?;
+            (rms <= tiles.max_fit_rms).then_some(fit.sigma)
         })
         .reduce_with(f64::min)
 }
@@ -624,8 +624,6 @@ struct Fit {
     exponent: f64,
     floor: f64,
     error: f64,
-    /// RMS log-ratio per bin (set by [`fit_views`]).
-    rms: f64,
 }
 
 /// Grid search over `(σ, β, floor)`, the amplitude fitted per point: first on a grid
@@ -678,7 +676,6 @@ fn search(
         exponent: exponents.first().copied().unwrap_or(0.0),
         floor: floors.first().copied().unwrap_or(QUANTISATION_VARIANCE),
         error: f64::INFINITY,
-        rms: f64::NAN,
     };
     sigmas
         .par_iter()
@@ -703,7 +700,6 @@ fn search(
                             exponent,
                             floor,
                             error,
-                            rms: f64::NAN,
                         };
                     }
                 }
@@ -852,8 +848,8 @@ mod tests {
     #[test]
     fn a_soft_scene_with_sharp_detail_is_not_deblurred_beyond_the_detail() {
         const DETAIL_CONTRAST: f32 = 0.25;
-        // a scene of edges and texture softened by sigma 1.5 HR px except one quarter, imaged
-        // without blur: the whole-frame fit reads the softness as lens blur, the
+        // a scene of edges and texture softened by sigma 2 HR px except a low-contrast
+        // sharp quarter, imaged without blur: the whole-frame fit reads the softness as lens blur, the
         // sharp quarter's tiles show that the lens has little
         let n = 384;
         let sharp = imaging::scenes::render(imaging::scenes::Scene::Mixed, (n, n), 5).unwrap();
