@@ -17,7 +17,7 @@
 //!   for marginals.
 //! - [`distance_transform`]: Felzenszwalb–Huttenlocher O(K) message updates used for the
 //!   ordered-label terms.
-//! - [`icm`]: iterated conditional modes, the greedy baseline.
+//! - [`icm`](mod@icm): iterated conditional modes, the greedy baseline.
 //! - [`grid`]: 4-connected lattices.
 //!
 //! BP is exact on chains and trees; on loopy graphs it is an approximation that usually

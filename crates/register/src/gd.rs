@@ -1,4 +1,4 @@
-//! The GD baseline (thesis section 3.7, [95]): intensity minimisation by
+//! The GD baseline (thesis section 3.7, \[95\]): intensity minimisation by
 //! inverse-compositional Gauss–Newton (Lucas–Kanade, Baker & Matthews 2004) on the
 //! sum of squared differences, coarse to fine over an image pyramid.
 //!

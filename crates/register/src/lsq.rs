@@ -157,7 +157,7 @@ fn outer_product_add(
 }
 
 /// Accumulates many rows `a · p = b` (f32, zero beyond the unknowns) into
-/// [`NormalEquations`], in blocks of [`BLOCK_ROWS`] summed in single precision: the
+/// [`NormalEquations`], in blocks of `BLOCK_ROWS` summed in single precision: the
 /// fixed `MAX_DOF x MAX_DOF` outer product then lives in vector registers, several
 /// times faster than a per-row double-precision update, and the block sums enter the
 /// f64 equations, so rounding does not grow with the number of rows.

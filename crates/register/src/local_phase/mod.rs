@@ -1,0 +1,430 @@
+//! Local-phase registration: Algorithm 1 of the thesis (sections 3.5.1–3.5.3).
+//!
+//! 1. **Coarse initialisation** ([`Init`]): sub-pixel phase correlation (translation)
+//!    or Fourier–Mellin (similarity) on the coarsest pyramid level, or the identity.
+//! 2. **Repeat**, coarse to fine over an image pyramid:
+//!    - warp the moving image into the reference frame with the current estimate,
+//!      `w(x) = moving(H x)` (bicubic);
+//!    - filter `w` and the reference with a bank of complex, zero-mean Gabor filters
+//!      (`localphase`, eq 3.4);
+//!    - the phase difference `Δφ_k = arg(s_w s_r*)` of a filter with frequency
+//!      `(ω, 0)` gives the local shift `Δx_k = Δφ_k / ω_k(x)` (Fig 3.2, eq 3.7), and
+//!      `(0, ω)` filters give `Δy_k` ([`FrequencyMode::AxisPairs`], section 3.5.1,
+//!      second scenario, the default). `ω_k(x)` is the *local* frequency of the
+//!      reference response, `∇φ_k ≈ (arg(s[x+1] s[x-1]*), arg(s[y+1] s[y-1]*)) / 2`,
+//!      which equals the nominal frequency for a pure sinusoid on the axis. Each
+//!      filter contributes the constraint `∇φ_k · (Δx, Δy) = Δφ_k`; when `∇φ_k` lies on
+//!      the filter's axis this is exactly `Δx_k = Δφ_k / ω_k`, and off-axis content
+//!      (diagonal structure seen by an `(ω, 0)` filter) no longer stalls the
+//!      iteration;
+//!    - frequencies are combined with the confidence weights `w_k = r_k |s_r| |s_w|`,
+//!      where `r_k` is the confidence of eq 3.5, `min(|s_r|/|s_w|, |s_w|/|s_r|)`, and
+//!      the amplitudes make it the inverse variance of `Δφ_k` under white noise: for
+//!      filters of one axis this is the confidence-weighted average
+//!      `Δx = Σ w_k ω_k² Δx_k / Σ w_k ω_k²`. The per-pixel 2x2 normal equations enter
+//!      the global fit through their Cholesky factor, which carries exactly the same
+//!      information; a pixel that constrains only one direction (an edge) keeps
+//!      that one row;
+//!    - within a stage the filters are taken in ascending frequency and each higher
+//!      frequency's phase difference is unwrapped against the shift the lower ones
+//!      measured at that pixel;
+//!    - a filter is rejected at a pixel if either amplitude is below
+//!      [`PhaseConfig::min_amplitude`] times that filter's RMS response, if `r_k` is
+//!      below [`PhaseConfig::min_confidence`], if `|Δφ_k|` exceeds
+//!      [`PhaseConfig::max_phase`] (a possible phase wrap) or if the local frequency
+//!      leaves the filter's band (a phase singularity); pixels without any accepted
+//!      filter, and pixels whose filter support reaches the image border or the part
+//!      of `w` that came from outside the moving image, are dropped;
+//!    - the local shifts, as point correspondences, are fitted by weighted least
+//!      squares (`faer`) to the model increment `D(p)` ([`crate::motion`]; linear for
+//!      translation/similarity/affine, the Gauss–Newton linearisation for projective),
+//!      reweighted by Huber or Tukey weights of the standardised residuals (IRLS), and
+//!      the estimate is updated `H ← H D(p)⁻¹`;
+//!    - frequencies run low → high ([`PhaseConfig::stages`], section 3.5.2): a stage
+//!      ends when its update falls below [`PhaseConfig::stage_tolerance`];
+//!    - **until** the update at the last stage of the finest level moves no image
+//!      corner by more than [`PhaseConfig::tolerance`] pixels.
+//!
+//! [`FrequencyMode::Arbitrary`] is the first scenario of 3.5.1 / section 3.7.2:
+//! filters at four orientations (0°, 45°, 90°, 135°), and at each pixel `(Δx, Δy)`
+//! solves `ω_k · (Δx, Δy) = Δφ_k` in the least-squares sense over all accepted filters.
+//!
+//! Safeguards (never a silent wrong answer): a coarse level without usable texture is
+//! skipped; a level whose iterations wander beyond any capture range is discarded; a
+//! result with less than [`PhaseConfig::min_overlap`] overlap or an absurd scale is an
+//! error; a failed run is retried from the other initialisations, and a converged one
+//! under which the images do not match (correlation below
+//! [`PhaseConfig::second_opinion_correlation`]) is compared with runs from them, the
+//! best-correlated fit winning; periodic texture,
+//! whose registration is only defined modulo its period, is refused
+//! ([`PhaseConfig::max_periodicity`]).
+//!
+//! Illumination: the zero-mean filters ignore a locally constant offset, and phase
+//! ignores a locally constant gain (section 3.6.3). Beyond the thesis, each image is
+//! first divided by its own local mean ([`PhaseConfig::illumination_sigma`]), which
+//! cancels any smooth gain field to first order, so that confidence (an amplitude
+//! ratio) and the noise weights are not distorted by the gain either.
+
+mod config;
+mod fit;
+mod illumination;
+mod level;
+mod observe;
+
+pub use config::{FrequencyMode, Init, PhaseConfig, Robust};
+
+use imaging::geometry::{Model, Transform};
+use imaging::warp::{Border, Interpolation, WarpOptions};
+use ndarray::ArrayView2;
+
+use crate::error::{Error, Result};
+use crate::motion::project_to_model;
+use crate::pyramid::{Pyramid, from_level, level_count, to_level};
+
+use illumination::normalise_illumination;
+use level::solve_level;
+
+/// Step 1: the coarse initial estimate, computed on `reference`/`moving` (a pyramid
+/// level). A weak correlation peak or an implausibly large shift (more than a quarter
+/// of the smaller side) falls back to the identity rather than seeding the iteration
+/// with noise.
+fn initialise(
+    reference: ArrayView2<'_, f32>,
+    moving: ArrayView2<'_, f32>,
+    model: Model,
+    cfg: &crate::Config,
+) -> Result<Transform> {
+    let (rows, cols) = reference.dim();
+    let max_shift = MAX_INIT_SHIFT * rows.min(cols) as f64;
+    let min_peak = cfg.phase.init_min_peak;
+    let coarse = |pc: &crate::phasecorr::PhaseCorrConfig| crate::phasecorr::PhaseCorrConfig {
+        upsample: cfg.phase.init_upsample,
+        refinements: cfg.phase.init_refinements,
+        ..*pc
+    };
+    let found = match cfg.phase.init {
+        Init::Identity => None,
+        Init::PhaseCorrelation => {
+            crate::phasecorr::register_translation(reference, moving, &coarse(&cfg.phasecorr)).ok()
+        }
+        Init::FourierMellin => {
+            let fmt = crate::fmt::FmtConfig {
+                phasecorr: coarse(&cfg.fmt.phasecorr),
+                ..cfg.fmt
+            };
+            crate::fmt::register_similarity(reference, moving, &fmt).ok()
+        }
+    };
+    let t = match found {
+        Some((t, peak)) if peak >= min_peak => {
+            let (cx, cy) = ((cols as f64 - 1.0) * 0.5, (rows as f64 - 1.0) * 0.5);
+            match t.try_apply(cx, cy) {
+                Some((u, v)) if (u - cx).hypot(v - cy) <= max_shift => t,
+                _ => Transform::identity(),
+            }
+        }
+        _ => Transform::identity(),
+    };
+    project_to_model(&t, model)
+}
+
+/// The correlation coefficient of `reference` and `moving` warped into its frame by
+/// `h` (`moving(h x)`), over the pixels that map inside `moving`; 0 without overlap
+/// or contrast.
+fn aligned_correlation(
+    reference: ArrayView2<'_, f32>,
+    moving: ArrayView2<'_, f32>,
+    h: &Transform,
+) -> Result<f64> {
+    let opts = WarpOptions {
+        interpolation: Interpolation::Bilinear,
+        border: Border::Replicate,
+        mask: true,
+    };
+    let w = imaging::warp::warp(moving, h, reference.dim(), &opts)?;
+    let Some(mask) = w.mask else {
+        return Ok(0.0);
+    };
+    let pairs = reference
+        .iter()
+        .zip(w.image.iter())
+        .zip(mask.iter())
+        .filter(|(_, inside)| **inside)
+        .map(|((&a, &b), _)| (a as f64, b as f64));
+    Ok(imaging::metrics::correlation(pairs).unwrap_or(0.0))
+}
+
+/// Largest initial shift accepted from the coarse initialisation, as a fraction of
+/// the smaller image side.
+const MAX_INIT_SHIFT: f64 = 0.25;
+
+/// Largest side of the image the periodicity check runs on, pixels. A repeat that
+/// can mislead the registration is one the coarse pyramid levels see, where the
+/// capture happens, so a reduced image suffices.
+const PERIODICITY_MAX_SIDE: usize = 256;
+
+/// Refuses periodic references (see [`PhaseConfig::max_periodicity`]).
+fn check_periodicity(reference: ArrayView2<'_, f32>, max: f64) -> Result<()> {
+    let mut img = reference.to_owned();
+    while img.dim().0.max(img.dim().1) > PERIODICITY_MAX_SIDE {
+        img = crate::pyramid::downsample(img.view());
+    }
+    let (strength, lag) = crate::periodicity::periodicity(img.view(), &Default::default())?;
+    if strength >= max {
+        return Err(Error::AmbiguousTexture {
+            which: "reference",
+            strength,
+            lag_x: lag.0,
+            lag_y: lag.1,
+        });
+    }
+    Ok(())
+}
+
+/// Largest change a level's iterations may make, as a fraction of the level's
+/// smaller side plus a constant in pixels: beyond the capture range of the filters.
+const MAX_LEVEL_MOVE: f64 = 0.1;
+const MAX_LEVEL_MOVE_PX: f64 = 3.0;
+
+/// Largest image-corner displacement between two estimates, pixels.
+fn level_motion(a: &Transform, b: &Transform, dim: (usize, usize)) -> f64 {
+    match a.inverse() {
+        Ok(ai) => crate::motion::max_corner_displacement(&ai.compose(b), dim),
+        Err(_) => f64::INFINITY,
+    }
+}
+
+/// Rejects estimates no registration of overlapping views can produce: area scale
+/// of the linear part outside `[1/4, 4]`, or less than `min_overlap` of the reference
+/// pixels mapping inside the moving image.
+fn plausible(h: &Transform, (rows, cols): (usize, usize), min_overlap: f64) -> Result<()> {
+    let m = h.matrix();
+    let det = m[0][0] * m[1][1] - m[0][1] * m[1][0];
+    // Accepted range of the area scale |det A| of the linear part.
+    const AREA_SCALE: (f64, f64) = (0.25, 4.0);
+    // Grid of points the overlap is estimated on.
+    const GRID: usize = 32;
+    let (w, hh) = ((cols - 1) as f64, (rows - 1) as f64);
+    let mut inside = 0usize;
+    for j in 0..GRID {
+        for i in 0..GRID {
+            let (x, y) = (
+                w * (i as f64 + 0.5) / GRID as f64,
+                hh * (j as f64 + 0.5) / GRID as f64,
+            );
+            if let Some((u, v)) = h.try_apply(x, y)
+                && (0.0..=w).contains(&u)
+                && (0.0..=hh).contains(&v)
+            {
+                inside += 1;
+            }
+        }
+    }
+    let overlap = inside as f64 / (GRID * GRID) as f64;
+    if !(det.abs() > AREA_SCALE.0 && det.abs() < AREA_SCALE.1) || overlap < min_overlap {
+        return Err(Error::NotConverged {
+            method: "phase",
+            detail: format!(
+                "implausible estimate (area scale {:.3}, overlap {:.0} %): the images do not \
+                 overlap enough or their texture is ambiguous (periodic)",
+                det.abs(),
+                100.0 * overlap
+            ),
+        });
+    }
+    Ok(())
+}
+
+/// Local-phase registration of `moving` to `reference` (validated, same size).
+///
+/// If the configured initialisation leads to a failure (non-convergence, an
+/// implausible estimate or too little texture on the way), the registration is
+/// retried from the other initialisations (Fourier–Mellin, then the identity) before
+/// the first error is returned. Fine periodic texture, for example, can defeat phase
+/// correlation on a coarse level while the log-polar spectrum still fixes rotation
+/// and scale.
+pub fn register_phase(
+    reference: ArrayView2<'_, f32>,
+    moving: ArrayView2<'_, f32>,
+    cfg: &crate::Config,
+) -> Result<crate::Registration> {
+    let first = register_phase_once(reference, moving, cfg);
+    let retryable = |e: &Error| {
+        matches!(
+            e,
+            Error::NotConverged { .. } | Error::TooLittleTexture { .. } | Error::Singular(_)
+        )
+    };
+    // the initialisations a retry or a second opinion runs from, in order
+    let others = || {
+        [Init::FourierMellin, Init::PhaseCorrelation, Init::Identity]
+            .into_iter()
+            .filter(|&init| init != cfg.phase.init)
+            .map(|init| {
+                let mut c = cfg.clone();
+                c.phase.init = init;
+                c
+            })
+    };
+    match first {
+        // A fit under which the images do not match can be a false one that the
+        // iterations settled on from a poor start (a rotation or scale beyond the
+        // translation correlation's reach, say), with a plausible residual: runs from
+        // the other initialisations give a second opinion, and the fit under which the
+        // images correlate best is kept.
+        Ok((r, corr)) if cfg.initial.is_none() && corr < cfg.phase.second_opinion_correlation => Ok(others()
+            .filter_map(|c| register_phase_once(reference, moving, &c).ok())
+            .fold((r, corr), |best, cand| if cand.1 > best.1 { cand } else { best })
+            .0),
+        Ok((r, _)) => Ok(r),
+        Err(e) if cfg.initial.is_none() && retryable(&e) => others()
+            .find_map(|c| register_phase_once(reference, moving, &c).ok())
+            .map(|(r, _)| r)
+            .ok_or(e),
+        Err(e) => Err(e),
+    }
+}
+
+/// One run of Algorithm 1 from `cfg`'s initialisation, with the correlation of the
+/// reference and the moving image aligned by it ([`aligned_correlation`]).
+fn register_phase_once(
+    reference: ArrayView2<'_, f32>,
+    moving: ArrayView2<'_, f32>,
+    cfg: &crate::Config,
+) -> Result<(crate::Registration, f64)> {
+    let pc = &cfg.phase;
+    pc.validate()?;
+    let model = cfg.model;
+    let dim = reference.dim();
+    let min_side = (2 * (pc.truncate * pc.sigma).ceil() as usize + 8).max(crate::MIN_SIDE);
+    if dim.0.min(dim.1) < min_side {
+        return Err(Error::TooSmall {
+            rows: dim.0,
+            cols: dim.1,
+            min: min_side,
+            method: "phase",
+        });
+    }
+    let levels = level_count(dim, pc.max_levels, pc.min_level_side.max(min_side));
+    // the periodicity check and the two images' preparation are independent
+    let prepare = |img: ArrayView2<'_, f32>| -> Result<Pyramid> {
+        let normalised = normalise_illumination(img, pc.illumination_sigma)?;
+        Ok(Pyramid::build(normalised.view(), levels, 1))
+    };
+    let (periodic, (pr, pm)) = rayon::join(
+        || {
+            if pc.max_periodicity < 1.0 {
+                check_periodicity(reference, pc.max_periodicity)
+            } else {
+                Ok(())
+            }
+        },
+        || rayon::join(|| prepare(reference), || prepare(moving)),
+    );
+    periodic?;
+    let (pr, pm) = (pr?, pm?);
+    let top = pr.len().min(pm.len()) - 1;
+    let init_level = (0..=top)
+        .find(|&l| pr.levels[l].dim().0.max(pr.levels[l].dim().1) <= pc.init_max_side)
+        .unwrap_or(top);
+    let mut h = match cfg.initial {
+        Some(t) => project_to_model(&t, model)?,
+        None => from_level(
+            &initialise(
+                pr.levels[init_level].view(),
+                pm.levels[init_level].view(),
+                model,
+                cfg,
+            )?,
+            init_level,
+        )?,
+    };
+    let mut iterations = 0;
+    let mut last = None;
+    for level in (0..=top).rev() {
+        let hl = to_level(&h, level)?.generalised_to(model);
+        let first_stage = if level == top { 0 } else { pc.fine_start_stage };
+        let tol = if level == 0 {
+            pc.tolerance
+        } else {
+            pc.coarse_tolerance
+        };
+        let ldim = pr.levels[level].dim();
+        let max_iterations = if level == 0 || level == top {
+            pc.max_iterations
+        } else {
+            pc.intermediate_iterations.min(pc.max_iterations)
+        };
+        let solved = solve_level(
+            pr.levels[level].view(),
+            pm.levels[level].view(),
+            hl,
+            model,
+            first_stage,
+            tol,
+            max_iterations,
+            pc,
+        );
+        let o = match solved {
+            Ok(o) => o,
+            // a coarse level may lack texture (fine periodic patterns vanish there):
+            // keep the estimate and let the finer levels work
+            Err(Error::TooLittleTexture { .. } | Error::Singular(_)) if level > 0 => continue,
+            Err(e) => return Err(e),
+        };
+        iterations += o.iterations;
+        // a coarse level whose iterations wandered far (beyond any capture range)
+        // is not trusted; its start is handed down instead
+        let moved = level_motion(&hl, &o.h, ldim);
+        let max_move = MAX_LEVEL_MOVE * ldim.0.min(ldim.1) as f64 + MAX_LEVEL_MOVE_PX;
+        if level > 0 && (!moved.is_finite() || moved > max_move) {
+            continue;
+        }
+        h = from_level(&o.h, level)?.generalised_to(model);
+        h = Transform::with_model(*h.matrix(), model).unwrap_or(h);
+        if level == 0 {
+            last = Some(o);
+        }
+    }
+    plausible(&h, dim, pc.min_overlap)?;
+    let Some(o) = last else {
+        return Err(Error::Singular("empty pyramid"));
+    };
+    if !o.converged && !cfg.allow_unconverged {
+        return Err(Error::NotConverged {
+            method: "phase",
+            detail: format!(
+                "{} iterations at full resolution, last update {:.2e} px > tolerance {:.1e}",
+                o.iterations, o.last_update, pc.tolerance
+            ),
+        });
+    }
+    if o.residual > pc.max_residual && !cfg.allow_unconverged {
+        return Err(Error::NotConverged {
+            method: "phase",
+            detail: format!(
+                "weighted RMS local-shift residual {:.3} px exceeds {:.3} px: the model does not \
+                 explain the local shifts",
+                o.residual, pc.max_residual
+            ),
+        });
+    }
+    // on the illumination-normalised images, at most one level down: a false fit is
+    // off by far more than a pixel there
+    let check_level = top.min(1);
+    let correlation = aligned_correlation(
+        pr.levels[check_level].view(),
+        pm.levels[check_level].view(),
+        &to_level(&h, check_level)?,
+    )?;
+    Ok((
+        crate::Registration {
+            transform: h,
+            iterations,
+            converged: o.converged,
+            residual: o.residual,
+            pixels_used: o.used,
+        },
+        correlation,
+    ))
+}
