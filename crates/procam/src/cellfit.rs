@@ -46,11 +46,18 @@ pub struct CellFitConfig {
     /// Default 0.75 (LCD projectors: 0.6–0.9).
     pub prior_fill: f64,
     /// Largest footprint blur, periods, at which the capture decides the fill factor
-    /// (`> 0`). Default 0.15. A defocused lattice only fixes the footprint's second
+    /// (`> 0`). Default 0.2. A defocused lattice only fixes the footprint's second
     /// moment `f²/12 + s²`: a smaller, brighter lit square blurred more fits as well as
     /// a larger, dimmer one, so when the best fit is blurred more than this the fill
-    /// factor is [`CellFitConfig::prior_fill`] and only the blur is fitted; in focus the
-    /// residual singles out one fill factor (the gaps are seen).
+    /// factor is [`CellFitConfig::prior_fill`] and only the blur is fitted; nearer focus
+    /// the residual singles out one fill factor (the gaps are seen: the lattice's second
+    /// harmonic keeps `exp(-8 π² s²)` of its amplitude, 4 % at 0.2). The camera pixel's
+    /// own integration adds to `s` (about 0.08 periods at 3.5 pixels per period), so a
+    /// lower bound leaves sharp but small projected pixels to the prior. Measured with
+    /// an independent simulator (`xtask/studies/procam_opencv.py`) and on
+    /// `cargo xtask tables`' `defocus1` case (blur 0.2: the fill 0.70 fitted, the
+    /// truth, instead of the prior's 0.75; ε 14.41 -> 11.71 with the restoration's
+    /// rendering of then); 0.15 before.
     pub focus_blur: f64,
     /// Weight of the neighbour-difference term relative to the mean diagonal of the
     /// normal matrix (`>= 0`). Default 1e-3.
@@ -68,7 +75,7 @@ impl Default for CellFitConfig {
             blurs: vec![0.03, 0.06, 0.1, 0.14, 0.2, 0.28, 0.4],
             fit_window: 128,
             prior_fill: 0.75,
-            focus_blur: 0.15,
+            focus_blur: 0.2,
             smoothness: 1e-3,
             tolerance: 1e-5,
             max_iterations: 300,
@@ -133,6 +140,9 @@ pub struct CellFit {
     /// Conjugate-gradient iterations.
     pub iterations: usize,
 }
+
+/// Smallest ambient light `k` a fit returns, grey levels: light only adds.
+const MIN_AMBIENT: f64 = 0.0;
 
 /// Cells of the 5 x 5 neighbourhood a pixel's model sums over.
 const REACH: i64 = 2;
@@ -374,8 +384,27 @@ impl Problem {
         d
     }
 
-    /// Solves `(AᵀA + λ DᵀD + λ e eᵀ) x = Aᵀ y` by Jacobi-preconditioned CG, from `x0`.
-    fn solve(&self, x0: Vec<f64>, config: &CellFitConfig) -> (Vec<f64>, usize) {
+    /// The least-squares fit with the ambient light held at or above
+    /// [`MIN_AMBIENT`]: solved freely, then, if the ambient came out below it, again
+    /// with the ambient fixed there. Light adds, so the ambient cannot be negative; a
+    /// negative value is the near-degeneracy of the ambient with the mean cell value
+    /// (see [`Problem::solve`]) absorbing a footprint the model does not quite match,
+    /// and every restored value then carries `(1 - 1/f²)` times the error.
+    fn solve_bounded(&self, config: &CellFitConfig) -> (Vec<f64>, usize) {
+        let (x, it) = self.solve(self.start(), None, config);
+        match x.last() {
+            Some(&k) if k < MIN_AMBIENT => {
+                let (x, more) = self.solve(x, Some(MIN_AMBIENT), config);
+                (x, it + more)
+            }
+            _ => (x, it),
+        }
+    }
+
+    /// Solves `(AᵀA + λ DᵀD + λ e eᵀ) x = Aᵀ y` by Jacobi-preconditioned CG, from `x0`;
+    /// with `ambient = Some(k)` the ambient unknown is held at `k` and CG runs on the
+    /// cells alone (its preconditioner entry zero, so no search direction moves it).
+    fn solve(&self, mut x0: Vec<f64>, ambient: Option<f64>, config: &CellFitConfig) -> (Vec<f64>, usize) {
         let n = self.unknowns();
         let diag = self.diagonal();
         let lambda = config.smoothness * diag.iter().sum::<f64>() / n as f64;
@@ -396,15 +425,23 @@ impl Problem {
             degree[a as usize] += 1.0;
             degree[b as usize] += 1.0;
         }
-        let precond: Vec<f64> = diag
+        let mut precond: Vec<f64> = diag
             .iter()
             .zip(&degree)
             .map(|(d, g)| 1.0 / (d + lambda * g.max(1.0)).max(f64::MIN_POSITIVE))
             .collect();
         let rhs = self.adjoint(&vec![0.0; n], |t, _| t.y as f64);
+        if let (Some(k), Some(xk), Some(pk)) = (ambient, x0.last_mut(), precond.last_mut()) {
+            *xk = k;
+            *pk = 0.0;
+        }
         let mut x = x0;
         let ax = normal(&x);
         let mut r: Vec<f64> = rhs.iter().zip(&ax).map(|(b, a)| b - a).collect();
+        if let (Some(_), Some(rk)) = (ambient, r.last_mut()) {
+            // the fixed unknown's equation is not solved
+            *rk = 0.0;
+        }
         let norm_b = rhs
             .iter()
             .map(|v| v * v)
@@ -427,6 +464,9 @@ impl Problem {
             let alpha = rz / pap;
             x.iter_mut().zip(&p).for_each(|(xi, pi)| *xi += alpha * pi);
             r.iter_mut().zip(&ap).for_each(|(ri, api)| *ri -= alpha * api);
+            if let (Some(_), Some(rk)) = (ambient, r.last_mut()) {
+                *rk = 0.0;
+            }
             z = r.iter().zip(&precond).map(|(a, m)| a * m).collect();
             let rz_new: f64 = r.iter().zip(&z).map(|(a, b)| a * b).sum();
             let beta = rz_new / rz;
@@ -501,7 +541,7 @@ pub fn fit_footprint(
     }
     let mut score = |fp: Footprint| -> Result<(f64, Footprint)> {
         prob.set_footprint(fp);
-        let (x, _) = prob.solve(prob.start(), config);
+        let (x, _) = prob.solve_bounded(config);
         Ok((prob.residual_rms(&x), fp))
     };
     let mut scored: Vec<(f64, Footprint)> = Vec::new();
@@ -593,7 +633,7 @@ pub fn fit_cells(
     if prob.cells.is_empty() {
         return Err(Error::NoLattice("no indexed cell to fit"));
     }
-    let (x, iterations) = prob.solve(prob.start(), config);
+    let (x, iterations) = prob.solve_bounded(config);
     let ambient = x[prob.cells.len()];
     // cells no pixel constrains keep a centre-pixel value
     let mut values: Vec<f32> = lattice
@@ -646,4 +686,46 @@ pub fn model_image(coords: &Array2<[f32; 2]>, lattice: &Lattice, fit: &CellFit) 
             *o = acc as f32;
         });
     out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::pipeline::{ProcamConfig, restore_capture};
+    use crate::reformation::{ReformationConfig, simulate};
+    use crate::restore::coordinates;
+
+    /// A footprint wider than the lit square (no gaps where the capture has them) is
+    /// fitted best with a negative ambient light, which the fit does not return.
+    #[test]
+    fn the_ambient_light_is_never_negative() {
+        let cfg = ReformationConfig {
+            ambient: 0.0,
+            ..Default::default()
+        };
+        let display = Array2::from_shape_fn((60, 80), |(j, i)| 150.0 + 40.0 * ((i / 8 + j / 6) % 2) as f32);
+        let cap = simulate(display.view(), None, &cfg).unwrap();
+        let lattice = restore_capture(cap.captured.view(), &ProcamConfig::default())
+            .unwrap()
+            .lattice;
+        let coords = coordinates(&lattice, cap.captured.dim());
+        let wide = Footprint {
+            fill: 1.0,
+            blur: 0.03,
+        };
+        let config = CellFitConfig::default();
+        let (h, w) = cap.captured.dim();
+        let prob = build(cap.captured.view(), &coords, &lattice, wide, (0, h, 0, w));
+        let (free, _) = prob.solve(prob.start(), None, &config);
+        let free_ambient = free[prob.cells.len()];
+        assert!(free_ambient < -5.0, "free ambient {free_ambient}");
+        let fit = fit_cells(cap.captured.view(), &coords, &lattice, wide, &config).unwrap();
+        assert_eq!(fit.ambient, MIN_AMBIENT);
+        // the cells alone fitted with the ambient held: a least-squares optimum over
+        // them, so no worse than the free fit's cells with that ambient
+        let mut held = free.clone();
+        held[prob.cells.len()] = MIN_AMBIENT;
+        let (bounded, _) = prob.solve_bounded(&config);
+        assert!(prob.residual_rms(&bounded) <= prob.residual_rms(&held) + 1e-9);
+    }
 }

@@ -8,10 +8,15 @@
 //! the centre-high-pixel ([`CellValues::CentreWindow`], 3 x 3 there), which the gaps
 //! and the defocus bias low.
 //!
-//! **Depixelation** ([`RestoreConfig::virtualize`] = 1). Every camera pixel takes the
-//! value of the projected pixel whose quadrilateral holds it: the lattice cell its
-//! continuous lattice coordinates ([`crate::lattice::Lattice::coordinates`]) round
-//! to. This is the capture of eq 5.2, where each projector pixel lights its whole cell.
+//! **Depixelation** ([`RestoreConfig::virtualize`] = 1). Every point of the camera's
+//! image takes the value of the projected pixel whose quadrilateral holds it: the
+//! lattice cell its continuous lattice coordinates
+//! ([`crate::lattice::Lattice::coordinates`]) round to. This is the capture of eq 5.2,
+//! where each projector pixel lights its whole cell; a camera pixel integrates it over
+//! its area ([`RestoreConfig::pixel_samples`] points a side), so a pixel on a cell
+//! border gets the cells' mean weighted by how much of it each covers (`cargo xtask
+//! tables`: 5–14 % lower ε on every case but the strongly defocused one, whose error
+//! is the unobservable fill factor's).
 //!
 //! **Virtualisation** (`virtualize = K > 1`). A projector with `K x K` pixels in each
 //! cell is simulated: the new pixels sit uniformly in the cell, at lattice coordinates
@@ -70,13 +75,19 @@ pub struct RestoreConfig {
     /// Share of the scene texture restored, in `[0, 1]` (0: a uniform screen, every
     /// pixel of a cell the same). Default 1: real scenes have texture, and the albedo
     /// estimate also absorbs part of what the model fit leaves (`cargo xtask tables`,
-    /// column "texture 0": 12.62 -> 11.24 grey levels RMS on the textured case, 12.12
-    /// -> 12.00 on the untextured `focus` case, 6 of 9 cases better; `curved` and `dim`
-    /// 2–4 % worse).
+    /// column "texture 0": 11.94 -> 10.46 grey levels RMS on the textured case, 10.82
+    /// -> 10.67 on the untextured `focus` case, 7 of 9 cases better; `curved` and `dim`
+    /// 3–4 % worse).
     pub texture: f32,
     /// Standard deviation of the albedo window, lattice periods (`> 0`). Default 0.2:
     /// fine texture inside a cell, while the gaps still borrow from the lit parts.
     pub texture_window: f64,
+    /// Samples per camera pixel side of the area integral (`>= 1`; 1: each pixel the
+    /// value at its centre). Default 4. A camera pixel integrates the light over its
+    /// area, so one that straddles a cell border sees both cells, as in the capture of
+    /// eq 5.2; with a few camera pixels per period most pixels touch a border (module
+    /// docs, "Depixelation").
+    pub pixel_samples: usize,
 }
 
 impl Default for RestoreConfig {
@@ -86,6 +97,7 @@ impl Default for RestoreConfig {
             virtualize: 1,
             texture: 1.0,
             texture_window: 0.2,
+            pixel_samples: 4,
         }
     }
 }
@@ -95,6 +107,13 @@ impl RestoreConfig {
         if self.virtualize == 0 {
             return Err(Error::InvalidParameter {
                 name: "virtualize",
+                value: 0.0,
+                reason: "must be >= 1",
+            });
+        }
+        if self.pixel_samples == 0 {
+            return Err(Error::InvalidParameter {
+                name: "pixel_samples",
                 value: 0.0,
                 reason: "must be >= 1",
             });
@@ -145,49 +164,96 @@ pub(crate) fn coordinates(lattice: &Lattice, dim: (usize, usize)) -> Array2<[f32
     out
 }
 
-/// The cell-filled image: each pixel the value of its cell, or with `virtualize > 1`
-/// of its sub-cell interpolated between centres (NaN off the lattice).
-fn fill_cells(lattice: &Lattice, coords: &Array2<[f32; 2]>, values: &[f32], virtualize: usize) -> Image {
+/// The cell-filled image: each pixel the mean over `samples x samples` points of its
+/// area of the value of the cell (or, with `virtualize > 1`, of the sub-cell
+/// interpolated between centres) each point lies in (NaN off the lattice). The points'
+/// lattice coordinates come from the pixel's through the local Jacobian of `coords`
+/// (central differences); where a neighbour is off the lattice the pixel takes the
+/// value at its centre.
+fn fill_cells(
+    lattice: &Lattice,
+    coords: &Array2<[f32; 2]>,
+    values: &[f32],
+    virtualize: usize,
+    samples: usize,
+) -> Image {
     let value = |i: i64, j: i64| lattice.position(i, j).and_then(|k| values.get(k).copied());
     let k = virtualize as f32;
-    let mut out = Image::from_elem(coords.dim(), f32::NAN);
-    Zip::from(&mut out).and(coords).par_for_each(|o, &[u, v]| {
-        if !u.is_finite() {
-            return;
+    // the value a projector with K x K pixels per cell shows at (u, v)
+    let at = |u: f32, v: f32| -> Option<f32> {
+        let own = value(u.round() as i64, v.round() as i64)?;
+        if virtualize == 1 {
+            return Some(own);
         }
-        let (ci, cj) = (u.round() as i64, v.round() as i64);
-        // a pixel outside every indexed cell (past the projection's edge) is left alone
-        let Some(own) = value(ci, cj) else {
-            return;
-        };
-        *o = if virtualize == 1 {
-            own
+        // the sub-cell centre holding (u, v), then bilinear between centres
+        let sub = |c: f32| ((c + 0.5) * k).floor().mul_add(1.0 / k, 0.5 / k - 0.5);
+        let (su, sv) = (sub(u), sub(v));
+        let (i0, j0) = (su.floor() as i64, sv.floor() as i64);
+        let (fu, fv) = (su - i0 as f32, sv - j0 as f32);
+        let mut acc = 0.0f32;
+        let mut wsum = 0.0f32;
+        for (di, dj, w) in [
+            (0, 0, (1.0 - fu) * (1.0 - fv)),
+            (1, 0, fu * (1.0 - fv)),
+            (0, 1, (1.0 - fu) * fv),
+            (1, 1, fu * fv),
+        ] {
+            if let Some(val) = value(i0 + di, j0 + dj) {
+                acc += w * val;
+                wsum += w;
+            }
+        }
+        Some(if wsum > ALL_CORNERS_MISSING {
+            acc / wsum
         } else {
-            // the sub-cell centre holding (u, v), then bilinear between centres
-            let sub = |c: f32| ((c + 0.5) * k).floor().mul_add(1.0 / k, 0.5 / k - 0.5);
-            let (su, sv) = (sub(u), sub(v));
-            let (i0, j0) = (su.floor() as i64, sv.floor() as i64);
-            let (fu, fv) = (su - i0 as f32, sv - j0 as f32);
-            let mut acc = 0.0f32;
-            let mut wsum = 0.0f32;
-            for (di, dj, w) in [
-                (0, 0, (1.0 - fu) * (1.0 - fv)),
-                (1, 0, fu * (1.0 - fv)),
-                (0, 1, (1.0 - fu) * fv),
-                (1, 1, fu * fv),
-            ] {
-                if let Some(val) = value(i0 + di, j0 + dj) {
-                    acc += w * val;
-                    wsum += w;
+            own
+        })
+    };
+    let (h, w) = coords.dim();
+    let lattice_at = |y: usize, x: usize| coords.get([y, x]).copied().filter(|c| c[0].is_finite());
+    // d(u, v) / d(x, y) by central differences; None at the lattice's edge
+    let jacobian = |y: usize, x: usize| -> Option<[[f32; 2]; 2]> {
+        if x == 0 || y == 0 || x + 1 >= w || y + 1 >= h {
+            return None;
+        }
+        let (l, r) = (lattice_at(y, x - 1)?, lattice_at(y, x + 1)?);
+        let (t, b) = (lattice_at(y - 1, x)?, lattice_at(y + 1, x)?);
+        Some([
+            [0.5 * (r[0] - l[0]), 0.5 * (b[0] - t[0])],
+            [0.5 * (r[1] - l[1]), 0.5 * (b[1] - t[1])],
+        ])
+    };
+    let n = samples.max(1);
+    let offsets: Vec<f32> = (0..n).map(|m| (m as f32 + 0.5) / n as f32 - 0.5).collect();
+    let mut out = Image::from_elem(coords.dim(), f32::NAN);
+    Zip::indexed(&mut out)
+        .and(coords)
+        .par_for_each(|(y, x), o, &[u, v]| {
+            if !u.is_finite() {
+                return;
+            }
+            // a pixel outside every indexed cell (past the projection's edge) is left alone
+            let Some(centre) = at(u, v) else {
+                return;
+            };
+            *o = match jacobian(y, x).filter(|_| n > 1) {
+                None => centre,
+                Some(jac) => {
+                    let (mut acc, mut count) = (0.0f32, 0usize);
+                    for &dy in &offsets {
+                        for &dx in &offsets {
+                            let su = u + jac[0][0] * dx + jac[0][1] * dy;
+                            let sv = v + jac[1][0] * dx + jac[1][1] * dy;
+                            if let Some(val) = at(su, sv) {
+                                acc += val;
+                                count += 1;
+                            }
+                        }
+                    }
+                    if count > 0 { acc / count as f32 } else { centre }
                 }
-            }
-            if wsum > ALL_CORNERS_MISSING {
-                acc / wsum
-            } else {
-                own
-            }
-        };
-    });
+            };
+        });
     out
 }
 
@@ -232,7 +298,7 @@ fn restore_channel(
         }
         (CellValues::ModelFit(_), None) => return Err(Error::NoLattice("the model fit needs a footprint")),
     };
-    let filled = fill_cells(lattice, coords, &values, config.virtualize);
+    let filled = fill_cells(lattice, coords, &values, config.virtualize, config.pixel_samples);
     let mut out = img.to_owned();
     match model {
         Some(m) => {

@@ -115,10 +115,39 @@ fn model_fit_restores_better_than_the_centre_window_mean() {
         );
         assert!(w < 0.7 * c, "blur {blur}: window {w} vs captured {c}");
         assert!(m < 0.6 * w, "blur {blur}: model {m} vs window {w}");
+        // the fill factor is fitted up to a footprint blur of 0.2 periods (here 0.1
+        // and 0.2: blur / pitch with the camera pixel's integration)
         let fp = model.footprint.unwrap();
-        if blur == 0.5 {
-            assert!((fp.fill - cfg.fill_factor).abs() <= 0.051, "{fp:?}");
-        }
+        assert!((fp.fill - cfg.fill_factor).abs() <= 0.026, "blur {blur}: {fp:?}");
+    }
+}
+
+/// The ideal capture integrates each camera pixel's area, so pixels on cell borders
+/// see two cells: the restoration that integrates the same way is closer to it than
+/// the one that takes each pixel's centre (measured: 3.6 % at 4.5 pixels per period,
+/// 4.8 % at 6).
+#[test]
+fn camera_pixels_on_cell_borders_get_the_cells_mean() {
+    let (s, c) = 0.1f64.sin_cos();
+    for pitch in [4.5, 6.0] {
+        let cfg = ReformationConfig {
+            projector_to_camera: Transform::affine(pitch * c, -pitch * s, pitch * s, pitch * c, 7.3, 4.6),
+            ..Default::default()
+        };
+        let cap = capture(&cfg);
+        let run = |samples: usize| {
+            let mut pc = ProcamConfig::default();
+            pc.restore.pixel_samples = samples;
+            err(
+                &restore_capture(cap.captured.view(), &pc).unwrap().image,
+                &cap.ideal,
+            )
+        };
+        let (centre, area) = (run(1), run(4));
+        assert!(
+            area < 0.98 * centre,
+            "pitch {pitch}: area {area} vs centre {centre}"
+        );
     }
 }
 
@@ -267,6 +296,15 @@ fn bad_input_is_a_typed_error() {
         restore_capture(cap.captured.view(), &bad),
         Err(Error::InvalidParameter {
             name: "virtualize",
+            ..
+        })
+    ));
+    let mut bad = ProcamConfig::default();
+    bad.restore.pixel_samples = 0;
+    assert!(matches!(
+        restore_capture(cap.captured.view(), &bad),
+        Err(Error::InvalidParameter {
+            name: "pixel_samples",
             ..
         })
     ));
