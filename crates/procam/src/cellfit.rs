@@ -437,11 +437,14 @@ impl Problem {
         }
         let mut x = x0;
         let ax = normal(&x);
+        // a fixed ambient's equation is not solved, so its residual does not count
+        let drop_fixed = |r: &mut [f64]| {
+            if let (Some(_), Some(rk)) = (ambient, r.last_mut()) {
+                *rk = 0.0;
+            }
+        };
         let mut r: Vec<f64> = rhs.iter().zip(&ax).map(|(b, a)| b - a).collect();
-        if let (Some(_), Some(rk)) = (ambient, r.last_mut()) {
-            // the fixed unknown's equation is not solved
-            *rk = 0.0;
-        }
+        drop_fixed(&mut r);
         let norm_b = rhs
             .iter()
             .map(|v| v * v)
@@ -464,9 +467,7 @@ impl Problem {
             let alpha = rz / pap;
             x.iter_mut().zip(&p).for_each(|(xi, pi)| *xi += alpha * pi);
             r.iter_mut().zip(&ap).for_each(|(ri, api)| *ri -= alpha * api);
-            if let (Some(_), Some(rk)) = (ambient, r.last_mut()) {
-                *rk = 0.0;
-            }
+            drop_fixed(&mut r);
             z = r.iter().zip(&precond).map(|(a, m)| a * m).collect();
             let rz_new: f64 = r.iter().zip(&z).map(|(a, b)| a * b).sum();
             let beta = rz_new / rz;
