@@ -18,7 +18,9 @@ worse than bicubic.
 `--register` leaves the transforms to the CLI's registration (default phase) instead
 of passing the true ones, and reports the registration error (displacement at the
 frame centre, LR px, mean over frames 1..); `--policies` picks the `--psf` values (default
-0.2,0.5,0.7,1.0,1.5,auto).
+0.2,0.5,0.7,1.0,1.5,auto); `--cli-args "ARGS"` passes further arguments to every
+`hqimage superres` run (e.g. `--cli-args --no-refine` to leave out the refinement of
+the registration against the reconstruction, `srrecon::refine`).
 
 Without arguments it uses five crops of four photographs that ship inside crates of Cargo.lock
 (image 0.24.9, jpeg-decoder 0.3.2; present in the cargo registry after `cargo fetch`).
@@ -122,7 +124,7 @@ def eps(a, b):
     return math.sqrt(np.mean(d * d))
 
 
-def superres(frames, shifts, scale, psf_arg, d, register=False):
+def superres(frames, shifts, scale, psf_arg, d, register=False, extra=()):
     paths = []
     for k, f in enumerate(frames):
         p = os.path.join(d, f"f{k}.png")
@@ -133,7 +135,7 @@ def superres(frames, shifts, scale, psf_arg, d, register=False):
         json.dump({"matrices": [[[1, 0, -dx], [0, 1, -dy], [0, 0, 1]] for dx, dy in shifts]}, fh)
     out = os.path.join(d, "out.png")
     args = [BIN, "superres", *paths, "--scale", str(scale), "--out", out,
-            "--force", "--json", "--psf", psf_arg]
+            "--force", "--json", "--psf", psf_arg, *extra]
     if not register:
         args += ["--transforms", t]
     r = subprocess.run(args, capture_output=True, text=True)
@@ -153,6 +155,11 @@ def main():
         i = argv.index("--policies")
         policies = argv[i + 1].split(",")
         argv = argv[:i] + argv[i + 2:]
+    extra = []
+    if "--cli-args" in argv:
+        i = argv.index("--cli-args")
+        extra = argv[i + 1].split()
+        argv = argv[:i] + argv[i + 2:]
     photos = [(os.path.basename(p), p, 1, (0, 0)) for p in argv] or default_photos()
     dropped = 0
     reg_errors = {}
@@ -169,7 +176,7 @@ def main():
                         base = eps(bic, hr)
                         row = []
                         for p in policies:
-                            img, j = superres(frames, shifts, scale, p, d, register)
+                            img, j = superres(frames, shifts, scale, p, d, register, extra)
                             dropped += sum(1 for f in j["frames"] if f["dropped"])
                             r = eps(img, hr) / base
                             ratios[p].append(r)

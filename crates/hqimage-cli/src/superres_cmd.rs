@@ -27,7 +27,12 @@
 //! `--no-illumination` is given. Regions of a frame that the reconstruction does not
 //! explain (a moving object) are left out of it pixel by pixel, whole frames that do
 //! not fit are down-weighted or dropped (`srrecon::FrameWeighting`; JSON
-//! `outlier_fraction`, `weight`, `dropped`, `reason`).
+//! `outlier_fraction`, `weight`, `dropped`, `reason`). On bursts sharp enough to
+//! alias (the PSF at most 0.3 LR pixels), the registered transforms are refined
+//! against the reconstruction — each frame re-registered to the frame the model
+//! predicts from the HR estimate, twice — unless `--no-refine` is given
+//! (`srrecon::refine`; JSON `refinement`: accepted, motion in LR pixels, residuals);
+//! supplied transforms are used as given.
 //!
 //! Colour: by default the luma (BT.601 Y) is reconstructed with the multi-frame method
 //! and the chroma (Cb, Cr) of the reference frame is up-scaled bicubically, since the
@@ -48,6 +53,7 @@ use srrecon::blur_field::BlurFieldConfig;
 use srrecon::illumination::IlluminationConfig;
 use srrecon::map::{CrossValidation, MapConfig, NoiseLevel};
 use srrecon::psf::Psf;
+use srrecon::refine::RefineConfig;
 use srrecon::{Pipeline, PipelineConfig, PipelineOutput, Solver};
 
 use crate::error::{CliError, CliResult};
@@ -148,6 +154,14 @@ pub struct SuperresArgs {
     /// moving light), which costs nothing measurable on evenly lit bursts.
     #[arg(long)]
     pub no_illumination: bool,
+
+    /// Skip refining the registration against the reconstruction. By default, on
+    /// bursts sharp enough to alias (PSF at most 0.3 LR pixels), each registered frame
+    /// is re-registered twice to the frame the imaging model predicts from the HR
+    /// estimate, which has the frame's aliases, and the reconstruction repeated
+    /// (`srrecon::refine`; about three times the reconstruction time on such bursts)
+    #[arg(long)]
+    pub no_refine: bool,
     /// Choose the map solver's regularisation weight by cross-validation over the
     /// frames (3-12 times slower; helps where the calibrated weight is far from the burst's best, on average no better).
     #[arg(long)]
@@ -282,6 +296,7 @@ pub fn run(args: &SuperresArgs) -> CliResult<()> {
     }
     cfg.reconstruction.blur_field = args.blur_field.then(BlurFieldConfig::default);
     cfg.reconstruction.illumination = (!args.no_illumination).then(IlluminationConfig::default);
+    cfg.refine_registration = (!args.no_refine).then(RefineConfig::default);
     cfg.reconstruction.solver = match args.solver {
         SolverChoice::L1 => Solver::default(),
         SolverChoice::Map => {
@@ -372,6 +387,12 @@ pub fn run(args: &SuperresArgs) -> CliResult<()> {
                     "blur_sigma_range": f.report.blur_sigma_range.map(|(lo, hi)| [lo, hi]),
                     "gain_range": f.report.gain_range.map(|(lo, hi)| [lo, hi]),
                     "outlier_fraction": f.report.outlier_fraction,
+                    "refinement": f.refinement.map(|r| serde_json::json!({
+                        "accepted": r.accepted,
+                        "motion": r.motion,
+                        "residual": [r.residual.0, r.residual.1],
+                        "iterations": r.iterations,
+                    })),
                 })
             })
             .collect();

@@ -5,7 +5,9 @@
 //! per-frame illumination compensation), and the recommended reconstruction with blind per-frame blur fields (`ReconstructionConfig::blur_field`)
 //! or with its BTV constant cross-validated over the frames
 //! (`MapConfig::cross_validation`); the blind PSF estimate (`srrecon::blind_psf`)
-//! alone and the CLI's default path, the recommended pipeline with it.
+//! alone and the CLI's default path, the recommended pipeline with it and with the
+//! registration refinement (`srrecon::refine`, which these blurred bursts do not
+//! trigger), and that pipeline with the refinement forced, as on a sharp burst.
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use imaging::forward::ForwardModel;
@@ -15,6 +17,7 @@ use srrecon::blind_psf::{BlindPsfConfig, estimate_blur};
 use srrecon::blur_field::BlurFieldConfig;
 use srrecon::map::{CrossValidation, MapConfig};
 use srrecon::operator::OperatorConfig;
+use srrecon::refine::RefineConfig;
 use srrecon::{Pipeline, PipelineConfig, ReconstructionConfig, Solver, reconstruct};
 
 fn burst(lr: (usize, usize), scale: f64) -> (Vec<imaging::Image>, Vec<imaging::Transform>) {
@@ -138,18 +141,36 @@ fn bench(c: &mut Criterion) {
         });
     }
     g.finish();
-    let mut g = c.benchmark_group("pipeline_phase_registration_recommended_blind_psf");
-    g.sample_size(10);
-    for (name, lr, scale) in CASES {
-        let (frames, _) = burst(lr, scale);
-        let p = Pipeline::new(PipelineConfig {
-            reconstruction: recommended(scale),
-            blind_psf: Some(BlindPsfConfig::default()),
-            ..Default::default()
-        });
-        g.bench_function(name, |b| b.iter(|| p.run(&frames).unwrap()));
+    // the CLI's default (refinement only on sharp bursts, which these are not), and
+    // with the refinement forced on
+    let forced = RefineConfig {
+        max_psf_sigma: f64::INFINITY,
+        ..Default::default()
+    };
+    for (group, refine) in [
+        (
+            "pipeline_phase_registration_recommended_blind_psf",
+            RefineConfig::default(),
+        ),
+        (
+            "pipeline_phase_registration_recommended_blind_psf_refined",
+            forced,
+        ),
+    ] {
+        let mut g = c.benchmark_group(group);
+        g.sample_size(10);
+        for (name, lr, scale) in CASES {
+            let (frames, _) = burst(lr, scale);
+            let p = Pipeline::new(PipelineConfig {
+                reconstruction: recommended(scale),
+                blind_psf: Some(BlindPsfConfig::default()),
+                refine_registration: Some(refine),
+                ..Default::default()
+            });
+            g.bench_function(name, |b| b.iter(|| p.run(&frames).unwrap()));
+        }
+        g.finish();
     }
-    g.finish();
 }
 
 criterion_group!(benches, bench);

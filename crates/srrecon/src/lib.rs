@@ -64,6 +64,11 @@
 //!   illumination compensation and down-weighting / dropping of frames the model does
 //!   not explain, reported per frame; [`Pipeline`] adds registration by a `register`
 //!   method (or supplied transforms).
+//! - [`refine`]: the registration refined against the reconstruction — each frame
+//!   re-registered to the frame the model predicts from the HR estimate, which has the
+//!   frame's aliases, then the reconstruction repeated ([`PipelineConfig::refine_registration`],
+//!   the CLI's default on bursts whose PSF is at most 0.3 LR pixels; photographs
+//!   registered by the CLI: 0.738x -> 0.724x bicubic, 0.668x with the true transforms).
 //! - [`baseline::bicubic`]: the bicubic baseline of every SR table.
 //!
 //! Work is parallel over frames and rows (rayon); memory is `O(frames x LR + HR)`.
@@ -120,6 +125,7 @@ pub mod operator;
 pub mod pipeline;
 pub mod psf;
 pub mod reconstruct;
+pub mod refine;
 pub mod regularize;
 pub mod robust;
 pub mod single;

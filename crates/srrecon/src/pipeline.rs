@@ -18,6 +18,7 @@ use crate::error::{Error, Result};
 use crate::frames::validate_frames;
 use crate::map::NoiseLevel;
 use crate::reconstruct::{FrameReport, Reconstruction, ReconstructionConfig, Solver, reconstruct_weighted};
+use crate::refine::{FrameRefinement, RefineConfig, refine_transforms};
 
 /// Anything that registers a moving frame to the reference: returns `H` with
 /// `x_mov = H x_ref` and its quality. Implemented for [`register::Config`]; implement it
@@ -124,6 +125,13 @@ pub struct PipelineConfig {
     /// `reconstruction.operator.psf`, for bursts whose blur is not known (the CLI's
     /// default). Default `None`: the configured PSF.
     pub blind_psf: Option<BlindPsfConfig>,
+    /// Refine the registration against the reconstruction ([`crate::refine`]: each
+    /// frame re-registered to the frame the model predicts from the HR estimate, then
+    /// the reconstruction repeated) in [`Pipeline::run`] and
+    /// [`Pipeline::run_with_registrar`], on bursts sharp enough to alias
+    /// ([`RefineConfig::max_psf_sigma`]); supplied transforms are kept as given.
+    /// Default `None` (the CLI's default: `Some(RefineConfig::default())`).
+    pub refine_registration: Option<RefineConfig>,
 }
 
 impl Default for PipelineConfig {
@@ -135,6 +143,7 @@ impl Default for PipelineConfig {
             drop_unconverged: true,
             registration_residual_drop: 4.0,
             blind_psf: None,
+            refine_registration: None,
         }
     }
 }
@@ -153,6 +162,10 @@ pub struct FrameDiagnostics {
     pub registration_note: Option<String>,
     /// What the reconstruction did with the frame (weight, dropped, residual).
     pub report: FrameReport,
+    /// The last round of registration refinement, with
+    /// [`PipelineConfig::refine_registration`] (`None` for the reference, dropped
+    /// frames and supplied transforms).
+    pub refinement: Option<FrameRefinement>,
 }
 
 /// The pipeline's result.
@@ -246,6 +259,7 @@ impl Pipeline {
                 registration_error: None,
                 registration_note: None,
                 report: r.clone(),
+                refinement: None,
             })
             .collect();
         Ok(PipelineOutput {
@@ -326,13 +340,43 @@ impl Pipeline {
             }
         }
         let (rc, psf_estimate) = self.reconstruction_config(frames)?;
-        let rec = reconstruct_weighted(frames, &transforms, cfg.reference, Some(&prior), &rc)?;
+        let mut rec = reconstruct_weighted(frames, &transforms, cfg.reference, Some(&prior), &rc)?;
+        let mut refinements: Vec<Option<FrameRefinement>> = vec![None; frames.len()];
+        let refine = match &cfg.refine_registration {
+            Some(r) if r.applies_to(&rc.operator.psf, rc.operator.scale)? => Some(r),
+            _ => None,
+        };
+        if let Some(refine) = refine {
+            refine.validate()?;
+            for _ in 0..refine.rounds {
+                let on: Vec<bool> = rec
+                    .frames
+                    .iter()
+                    .enumerate()
+                    .map(|(k, f)| k != cfg.reference && !f.dropped)
+                    .collect();
+                let refined =
+                    refine_transforms(frames, &transforms, &on, rec.image.view(), &rc.operator, refine)?;
+                let moved = refined.iter().any(|r| r.accepted);
+                for (k, r) in refined.into_iter().enumerate() {
+                    if on[k] {
+                        transforms[k] = r.transform;
+                        refinements[k] = Some(r);
+                    }
+                }
+                if !moved {
+                    break;
+                }
+                rec = reconstruct_weighted(frames, &transforms, cfg.reference, Some(&prior), &rc)?;
+            }
+        }
         let diag = results
             .into_iter()
             .zip(notes)
             .zip(&transforms)
             .zip(&rec.frames)
-            .map(|(((r, registration_note), t), rep)| {
+            .zip(refinements)
+            .map(|((((r, registration_note), t), rep), refinement)| {
                 let (registration, registration_error) = match r {
                     None => (None, None),
                     Some(Ok(reg)) => (Some(reg), None),
@@ -344,6 +388,7 @@ impl Pipeline {
                     registration_error,
                     registration_note,
                     report: rep.clone(),
+                    refinement,
                 }
             })
             .collect();

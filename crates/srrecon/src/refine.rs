@@ -1,0 +1,467 @@
+//! Registration refined against the reconstruction: each frame re-registered to the
+//! frame the imaging model predicts from the HR estimate.
+//!
+//! Registering two low-resolution frames to each other is biased where they alias:
+//! the frames see the fine detail at different sub-pixel phases, so their aliases
+//! differ and pull the fit (phase correlation, ECC and our local phase alike; a few
+//! hundredths of an LR pixel on sharp bursts). Super-resolution is most sensitive to
+//! exactly that error — on sharp, strongly aliased bursts it can cost more than half
+//! of what the reconstruction gains with the true motion. The HR estimate `x̂` has no
+//! aliasing, and the model predicts each frame *with* its aliases:
+//! `s_k(u) = (B x̂)(A H_k⁻¹ u)` (the operator of [`crate::operator`] without the gain).
+//! Refinement fits a small motion `D` and a photometric gain and offset of each frame
+//! to it (joint registration and reconstruction, after Hardie, Barnard & Armstrong
+//! 1997):
+//!
+//! ```text
+//! min_{p, α, β} Σ_u ρ( y_k(u) - α s_k(D(p)⁻¹ u) - β ),     H_k <- D(p) H_k,
+//! ```
+//!
+//! by Gauss–Newton with Huber weights (`ρ`, scale from the residuals' MAD), `D` in the
+//! motion model of the registration (projective refined as affine) in the normalised
+//! frame of [`register::motion`]. The linearisation is
+//! `s_k(D⁻¹ u) ≈ s_k(u) - ∇_u s_k · (D u - u)`, with `∇_u s_k` the HR gradient of
+//! `B x̂` (central differences) sampled like `s_k` and carried to frame coordinates
+//! through the Jacobian of `A H_k⁻¹`. A frame keeps its transform when the fit does
+//! not lower its residual or moves it further than [`RefineConfig::max_motion`].
+//! The reference frame defines the coordinates and is not refined.
+//!
+//! The reconstruction absorbs part of each frame's misregistration (it was fitted to
+//! the frames with their registered transforms), so a round recovers only part of
+//! the error; [`crate::Pipeline`] runs [`RefineConfig::rounds`] rounds of refinement
+//! and reconstruction. Blurred bursts alias little and their registration is not
+//! biased, so the pipeline refines only bursts whose PSF is at most
+//! [`RefineConfig::max_psf_sigma`] LR pixels.
+//!
+//! # Measured
+//!
+//! Photographs through an independent simulator (OpenCV; 120 bursts at x2 and x3,
+//! blur from none to σ 2 HR px or area averaging, noise σ 1 and 4, registered by the
+//! CLI: `xtask/studies/psf_photos.py --register --policies auto`, with and without
+//! `--cli-args --no-refine`): geometric-mean `eps_re` / bicubic 0.738 without and
+//! 0.724 with the refinement (0.668 with the true transforms); 29 bursts more than
+//! 1 % better (up to 24 %, the sharpest: x2 `tower` unblurred 0.728 -> 0.552), 2 more
+//! than 1 % worse (at most 1.3 %), the rest within 1 %. The bursts that gained were
+//! those whose PSF came out below about 0.3 LR pixels; above, the change stayed
+//! within ±0.5 %. Mean registration error of the unblurred bursts 0.101 -> 0.094 LR
+//! px (σ 0.5: 0.060 -> 0.054). Cost: a refinement (a few Gauss–Newton passes over
+//! each frame) and a reconstruction per round; `cargo bench -p srrecon --
+//! pipeline_phase_registration_recommended_blind_psf_refined` times the pipeline
+//! with it forced on.
+
+use imaging::Image;
+use imaging::geometry::{Model, Transform};
+use ndarray::ArrayView2;
+use rayon::prelude::*;
+use register::lsq::NormalEquations;
+use register::motion::{Frame, MAX_DOF, increment_matrix, jacobian, max_corner_displacement};
+
+use crate::error::{Error, Result};
+use crate::frames::check_image;
+use crate::interpolation::{Taps, gather};
+use crate::operator::OperatorConfig;
+use crate::psf::{Kernel, blur};
+
+/// Standard deviation of a Gaussian per median absolute deviation.
+const MAD_TO_SIGMA: f64 = 1.4826;
+
+/// A residual scale below this (grey levels) is taken as this: noise-free synthetic
+/// frames would otherwise weight every pixel by its own rounding error.
+const MIN_RESIDUAL_SCALE: f64 = 1e-3;
+
+/// Photometric unknowns of the fit: gain `α` and offset `β`.
+const PHOTOMETRIC: usize = 2;
+
+/// Parameters of [`refine_transforms`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RefineConfig {
+    /// Refinement rounds in [`crate::Pipeline`]: refine every frame, then reconstruct
+    /// again (>= 1). Default 2: the reconstruction absorbs part of each frame's
+    /// misregistration, so one round recovers only part of it (module docs).
+    pub rounds: usize,
+    /// [`crate::Pipeline`] refines only bursts whose PSF (given or estimated) has a
+    /// standard deviation of at most this many LR pixels (>= 0; infinity: always): the
+    /// registration bias comes from aliasing, which a wider PSF removes before the
+    /// sensor samples. Default 0.3 (module docs).
+    pub max_psf_sigma: f64,
+    /// Gauss–Newton iterations per frame and round (>= 1). Default 8.
+    pub iterations: usize,
+    /// Iterations stop once an update moves no frame corner by more than this, LR
+    /// pixels (> 0). Default 1e-3.
+    pub tolerance: f64,
+    /// Frame pixels this close to the border are left out (the prediction there leans
+    /// on the HR grid's replicated edge), LR pixels. Default 2.
+    pub margin: usize,
+    /// Huber threshold in robust standard deviations of the residual (> 0): pixels
+    /// the estimate cannot explain (moving objects, occlusions) are down-weighted.
+    /// Default 1.345.
+    pub huber: f64,
+    /// A refined transform moving a frame corner by more than this from the start,
+    /// LR pixels, is refused (the start came from a registration that converged, so a
+    /// large change means the fit went astray). Default 0.5.
+    pub max_motion: f64,
+}
+
+impl Default for RefineConfig {
+    fn default() -> Self {
+        Self {
+            rounds: 2,
+            max_psf_sigma: 0.3,
+            iterations: 8,
+            tolerance: 1e-3,
+            margin: 2,
+            huber: 1.345,
+            max_motion: 0.5,
+        }
+    }
+}
+
+impl RefineConfig {
+    /// Checks every parameter.
+    pub fn validate(&self) -> Result<()> {
+        let bad = |name, value, reason| Err(Error::InvalidParameter { name, value, reason });
+        if self.rounds == 0 {
+            return bad("refine.rounds", 0.0, "must be >= 1");
+        }
+        if self.max_psf_sigma.is_nan() || self.max_psf_sigma < 0.0 {
+            return bad("refine.max_psf_sigma", self.max_psf_sigma, "must be >= 0");
+        }
+        if self.iterations == 0 {
+            return bad("refine.iterations", 0.0, "must be >= 1");
+        }
+        if !(self.tolerance.is_finite() && self.tolerance > 0.0) {
+            return bad("refine.tolerance", self.tolerance, "must be finite and > 0");
+        }
+        if !(self.huber.is_finite() && self.huber > 0.0) {
+            return bad("refine.huber", self.huber, "must be finite and > 0");
+        }
+        if !(self.max_motion.is_finite() && self.max_motion > 0.0) {
+            return bad("refine.max_motion", self.max_motion, "must be finite and > 0");
+        }
+        Ok(())
+    }
+}
+
+/// What refinement did to one frame.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FrameRefinement {
+    /// The transform after refinement (the given one when not accepted).
+    pub transform: Transform,
+    /// Whether the refined transform was kept.
+    pub accepted: bool,
+    /// Largest displacement of a frame corner between the given and the refined
+    /// transform, LR pixels.
+    pub motion: f64,
+    /// Robust RMS residual (grey levels) against the prediction with the given
+    /// transform and the fitted gain and offset, and with the refined one.
+    pub residual: (f64, f64),
+    /// Gauss–Newton iterations run.
+    pub iterations: usize,
+}
+
+impl RefineConfig {
+    /// Whether [`crate::Pipeline`] refines a burst imaged through `psf` at
+    /// magnification `scale`: the PSF's standard deviation in LR pixels is at most
+    /// [`RefineConfig::max_psf_sigma`].
+    pub fn applies_to(&self, psf: &crate::psf::Psf, scale: f64) -> Result<bool> {
+        let sigma_hr = Kernel::new(psf)?.variance().sqrt();
+        Ok(sigma_hr / scale <= self.max_psf_sigma)
+    }
+}
+
+/// The HR estimate's blurred image and its gradients, row-major, sampled like the
+/// operator samples `B x`.
+struct Prediction {
+    dim: (usize, usize),
+    scale: f64,
+    interpolation: imaging::warp::Interpolation,
+    value: Vec<f32>,
+    grad_x: Vec<f32>,
+    grad_y: Vec<f32>,
+}
+
+impl Prediction {
+    fn new(x: ArrayView2<'_, f32>, op: &OperatorConfig) -> Result<Prediction> {
+        let kernel = Kernel::new(&op.psf)?;
+        let b = blur(x, &kernel);
+        let (h, w) = b.dim();
+        let value: Vec<f32> = b.iter().copied().collect();
+        let at = |y: usize, x: usize| value[y * w + x];
+        let mut grad_x = vec![0.0f32; h * w];
+        let mut grad_y = vec![0.0f32; h * w];
+        for y in 0..h {
+            for x in 0..w {
+                let (xl, xr) = (x.saturating_sub(1), (x + 1).min(w - 1));
+                let (yu, yd) = (y.saturating_sub(1), (y + 1).min(h - 1));
+                grad_x[y * w + x] = (at(y, xr) - at(y, xl)) / (xr - xl).max(1) as f32;
+                grad_y[y * w + x] = (at(yd, x) - at(yu, x)) / (yd - yu).max(1) as f32;
+            }
+        }
+        Ok(Prediction {
+            dim: (h, w),
+            scale: op.scale,
+            interpolation: op.interpolation,
+            value,
+            grad_x,
+            grad_y,
+        })
+    }
+
+    /// Value and frame-coordinate gradient of the prediction at frame pixel `(x, y)`
+    /// under `inverse` (frame LR -> reference LR), `None` outside the HR grid.
+    #[inline]
+    fn sample(&self, inverse: &Transform, x: f64, y: f64) -> Option<(f64, f64, f64)> {
+        let m = inverse.matrix();
+        let wz = m[2][0] * x + m[2][1] * y + m[2][2];
+        if wz.abs() < f64::EPSILON {
+            return None;
+        }
+        let px = (m[0][0] * x + m[0][1] * y + m[0][2]) / wz;
+        let py = (m[1][0] * x + m[1][1] * y + m[1][2]) / wz;
+        let s = self.scale;
+        let (hx, hy) = (s * (px + 0.5) - 0.5, s * (py + 0.5) - 0.5);
+        let (hh, hw) = (self.dim.0 as f64, self.dim.1 as f64);
+        if !(0.0..=hw - 1.0).contains(&hx) || !(0.0..=hh - 1.0).contains(&hy) {
+            return None;
+        }
+        let tx = Taps::new(hx, self.dim.1, self.interpolation);
+        let ty = Taps::new(hy, self.dim.0, self.interpolation);
+        let v = gather(&self.value, self.dim.1, &tx, &ty) as f64;
+        let gx = gather(&self.grad_x, self.dim.1, &tx, &ty) as f64;
+        let gy = gather(&self.grad_y, self.dim.1, &tx, &ty) as f64;
+        // d(hx, hy)/d(x, y) = s * Jacobian of the homography at (x, y)
+        let j00 = s * (m[0][0] - px * m[2][0]) / wz;
+        let j01 = s * (m[0][1] - px * m[2][1]) / wz;
+        let j10 = s * (m[1][0] - py * m[2][0]) / wz;
+        let j11 = s * (m[1][1] - py * m[2][1]) / wz;
+        Some((v, gx * j00 + gy * j10, gx * j01 + gy * j11))
+    }
+}
+
+/// The motion model refinement solves in: the registration's, projective as affine
+/// (with the two photometric unknowns the projective model would not fit
+/// [`MAX_DOF`]).
+fn refinement_model(model: Model) -> Model {
+    match model {
+        Model::Projective => Model::Affine,
+        m => m,
+    }
+}
+
+/// Median of `v` (reordered); 0 for an empty slice.
+fn median(v: &mut [f64]) -> f64 {
+    if v.is_empty() {
+        return 0.0;
+    }
+    let mid = v.len() / 2;
+    v.select_nth_unstable_by(mid, f64::total_cmp);
+    v[mid]
+}
+
+/// One usable frame pixel: position, residual `y - α s - β`, the prediction `s` and
+/// its frame-coordinate gradient.
+type Row = (usize, usize, f64, f64, f64, f64);
+
+/// Fills `out` with one frame's [`Row`]s over the pixels at least `margin` from the
+/// border whose sample falls on the HR grid.
+fn residuals(
+    index: usize,
+    frame: ArrayView2<'_, f32>,
+    pred: &Prediction,
+    transform: &Transform,
+    (alpha, beta): (f64, f64),
+    margin: usize,
+    out: &mut Vec<Row>,
+) -> Result<()> {
+    let inverse = transform.inverse().map_err(|_| Error::DegenerateTransform {
+        frame: index,
+        reason: "singular transform",
+    })?;
+    let (h, w) = frame.dim();
+    out.clear();
+    for y in margin..h.saturating_sub(margin) {
+        for x in margin..w.saturating_sub(margin) {
+            if let Some((v, gx, gy)) = pred.sample(&inverse, x as f64, y as f64) {
+                let r = frame[[y, x]] as f64 - alpha * v - beta;
+                out.push((x, y, r, v, gx, gy));
+            }
+        }
+    }
+    Ok(())
+}
+
+/// Robust scale (grey levels) of residuals.
+fn robust_scale(rows: &[Row]) -> f64 {
+    let mut a: Vec<f64> = rows.iter().map(|r| r.2.abs()).collect();
+    (MAD_TO_SIGMA * median(&mut a)).max(MIN_RESIDUAL_SCALE)
+}
+
+/// Huber-weighted RMS of residuals with threshold `c` (grey levels).
+fn huber_rms(rows: &[Row], c: f64) -> f64 {
+    if rows.is_empty() {
+        return f64::INFINITY;
+    }
+    let sum: f64 = rows
+        .iter()
+        .map(|r| {
+            let a = r.2.abs();
+            if a <= c { a * a } else { c * (2.0 * a - c) }
+        })
+        .sum();
+    (sum / rows.len() as f64).sqrt()
+}
+
+/// Refines one frame's transform against the prediction (module docs).
+fn refine_frame(
+    index: usize,
+    frame: ArrayView2<'_, f32>,
+    start: &Transform,
+    pred: &Prediction,
+    cfg: &RefineConfig,
+) -> Result<FrameRefinement> {
+    let model = refinement_model(start.model());
+    let dof = model.dof();
+    let nf = Frame::of_dim(frame.dim());
+    let mut h = *start;
+    let (mut alpha, mut beta) = (1.0, 0.0);
+    let mut scale = None;
+    let mut iterations = 0;
+    let mut rows = Vec::with_capacity(frame.len());
+    for it in 0..cfg.iterations {
+        match residuals(index, frame, pred, &h, (alpha, beta), cfg.margin, &mut rows) {
+            Ok(()) => {}
+            // the given transform is the caller's; a degenerate update is only refused
+            Err(e) if it == 0 => return Err(e),
+            Err(_) => {
+                h = *start;
+                break;
+            }
+        }
+        if rows.len() < 4 * (dof + PHOTOMETRIC) {
+            break;
+        }
+        // the Huber scale is fixed on the first iteration, so the residuals of
+        // successive iterations are measured alike
+        let c = *scale.get_or_insert_with(|| cfg.huber * robust_scale(&rows));
+        let mut eq = NormalEquations::new(dof + PHOTOMETRIC);
+        for &(x, y, r, v, gx, gy) in &rows {
+            let (xn, yn) = nf.to_norm(x as f64, y as f64);
+            let (jx, jy) = jacobian(model, xn, yn);
+            let mut a = [0.0; MAX_DOF];
+            // r(p) ≈ r + α ∇s · (d(p) in pixels) - Δα s - Δβ
+            for i in 0..dof {
+                a[i] = -alpha * nf.s * (gx * jx[i] + gy * jy[i]);
+            }
+            a[dof] = v;
+            a[dof + 1] = 1.0;
+            let w = if r.abs() <= c { 1.0 } else { c / r.abs() };
+            eq.add(&a, r, w);
+        }
+        let p = match eq.solve() {
+            Ok(p) => p,
+            Err(_) => break,
+        };
+        // a non-finite or singular update ends the fit; the acceptance test decides
+        let Some(d) = increment_matrix(model, &p[..dof])
+            .ok()
+            .and_then(|m| nf.to_pixels(&m).ok())
+        else {
+            break;
+        };
+        h = d.compose(&h);
+        alpha += p[dof];
+        beta += p[dof + 1];
+        iterations += 1;
+        if max_corner_displacement(&d, frame.dim()) < cfg.tolerance {
+            break;
+        }
+    }
+    let Some(c) = scale else {
+        return Ok(FrameRefinement {
+            transform: *start,
+            accepted: false,
+            motion: 0.0,
+            residual: (f64::INFINITY, f64::INFINITY),
+            iterations,
+        });
+    };
+    // the given transform's residual with the fitted photometry, against the refined one's
+    residuals(index, frame, pred, start, (alpha, beta), cfg.margin, &mut rows)?;
+    let before = huber_rms(&rows, c);
+    let after = match residuals(index, frame, pred, &h, (alpha, beta), cfg.margin, &mut rows) {
+        Ok(()) => huber_rms(&rows, c),
+        Err(_) => f64::INFINITY,
+    };
+    let motion = start
+        .inverse()
+        .map(|s| max_corner_displacement(&h.compose(&s), frame.dim()))
+        .unwrap_or(f64::INFINITY);
+    let accepted =
+        after < before && motion <= cfg.max_motion && h.matrix().iter().flatten().all(|v| v.is_finite());
+    Ok(FrameRefinement {
+        transform: if accepted { h } else { *start },
+        accepted,
+        motion,
+        residual: (before, after),
+        iterations,
+    })
+}
+
+/// Refines every frame's transform (reference LR -> frame LR, `x_k = H_k x_ref`)
+/// against the frames predicted from the HR estimate `x` through the PSF and
+/// sampling of `operator` (module docs), in parallel over frames. `refine[k] = false`
+/// keeps frame `k` as it is (the reference, dropped frames). Errors on mismatched
+/// lengths, non-finite pixels, an HR estimate not of the grid of `operator.scale`, or
+/// a bad config.
+pub fn refine_transforms(
+    frames: &[Image],
+    transforms: &[Transform],
+    refine: &[bool],
+    x: ArrayView2<'_, f32>,
+    operator: &OperatorConfig,
+    config: &RefineConfig,
+) -> Result<Vec<FrameRefinement>> {
+    config.validate()?;
+    if frames.is_empty() {
+        return Err(Error::NoFrames);
+    }
+    if transforms.len() != frames.len() || refine.len() != frames.len() {
+        return Err(Error::SizeMismatch {
+            what: "transforms or refine flags vs frames",
+            expected: (frames.len(), 1),
+            got: (transforms.len().min(refine.len()), 1),
+        });
+    }
+    let expected = crate::frames::hr_dim(frames[0].dim(), operator.scale)?;
+    if x.dim() != expected {
+        return Err(Error::SizeMismatch {
+            what: "HR estimate vs the reference's HR grid",
+            expected,
+            got: x.dim(),
+        });
+    }
+    check_image(x, "HR estimate", 0)?;
+    for (k, f) in frames.iter().enumerate() {
+        check_image(f.view(), "frame", k)?;
+    }
+    let pred = Prediction::new(x, operator)?;
+    frames
+        .par_iter()
+        .zip(transforms)
+        .zip(refine)
+        .enumerate()
+        .map(|(k, ((f, t), &on))| {
+            if on {
+                refine_frame(k, f.view(), t, &pred, config)
+            } else {
+                Ok(FrameRefinement {
+                    transform: *t,
+                    accepted: false,
+                    motion: 0.0,
+                    residual: (f64::NAN, f64::NAN),
+                    iterations: 0,
+                })
+            }
+        })
+        .collect()
+}
