@@ -196,3 +196,22 @@ fn refinement_input_errors() {
         assert!(refine_transforms(&frames, &truth, &on, hr.view(), &op, &bad_cfg).is_err());
     }
 }
+
+#[test]
+fn a_moving_object_does_not_spoil_the_refinement() {
+    let (hr, mut frames, truth) = aliased_burst(Scene::Buildings, 6, 12);
+    // a bright 16 x 16 LR-pixel block at a different place in frames 2 and 4
+    for (k, (y0, x0)) in [(2, (10, 50)), (4, (52, 14))] {
+        frames[k]
+            .slice_mut(ndarray::s![y0..y0 + 16, x0..x0 + 16])
+            .fill(250.0);
+    }
+    let (reg_plain, eps_plain, _) = pipeline_errors(&hr, &frames, &truth, None, false);
+    let (reg_refined, eps_refined, accepted) =
+        pipeline_errors(&hr, &frames, &truth, Some(RefineConfig::default()), false);
+    assert!(accepted >= 4, "{accepted} of 5 frames refined");
+    assert!(
+        reg_refined < 0.9 * reg_plain && eps_refined < 0.98 * eps_plain,
+        "registration error {reg_plain:.4} -> {reg_refined:.4} LR px, eps_re {eps_plain:.3} -> {eps_refined:.3}"
+    );
+}
