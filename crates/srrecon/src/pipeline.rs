@@ -355,8 +355,15 @@ impl Pipeline {
                     .enumerate()
                     .map(|(k, f)| k != cfg.reference && !f.dropped)
                     .collect();
-                let refined =
-                    refine_transforms(frames, &transforms, &on, rec.image.view(), &rc.operator, refine)?;
+                let refined = refine_transforms(
+                    frames,
+                    &transforms,
+                    cfg.reference,
+                    &on,
+                    rec.image.view(),
+                    &rc.operator,
+                    refine,
+                )?;
                 let moved = refined.iter().any(|r| r.accepted);
                 for (k, r) in refined.into_iter().enumerate() {
                     if on[k] {

@@ -408,14 +408,16 @@ fn refine_frame(
 }
 
 /// Refines every frame's transform (reference LR -> frame LR, `x_k = H_k x_ref`)
-/// against the frames predicted from the HR estimate `x` through the PSF and
-/// sampling of `operator` (module docs), in parallel over frames. `refine[k] = false`
-/// keeps frame `k` as it is (the reference, dropped frames). Errors on mismatched
-/// lengths, non-finite pixels, an HR estimate not of the grid of `operator.scale`, or
-/// a bad config.
+/// against the frames predicted from the HR estimate `x` (on the HR grid of frame
+/// `reference`) through the PSF and sampling of `operator` (module docs), in
+/// parallel over frames. `refine[k] = false` keeps frame `k` as it is (the reference,
+/// dropped frames). Errors on mismatched lengths, a reference out of range,
+/// non-finite pixels, an HR estimate not of the reference's grid at
+/// `operator.scale`, or a bad config.
 pub fn refine_transforms(
     frames: &[Image],
     transforms: &[Transform],
+    reference: usize,
     refine: &[bool],
     x: ArrayView2<'_, f32>,
     operator: &OperatorConfig,
@@ -432,7 +434,12 @@ pub fn refine_transforms(
             got: (transforms.len().min(refine.len()), 1),
         });
     }
-    let expected = crate::frames::hr_dim(frames[0].dim(), operator.scale)?;
+    let reference_frame = frames.get(reference).ok_or(Error::InvalidParameter {
+        name: "reference index",
+        value: reference as f64,
+        reason: "must be less than the number of frames",
+    })?;
+    let expected = crate::frames::hr_dim(reference_frame.dim(), operator.scale)?;
     if x.dim() != expected {
         return Err(Error::SizeMismatch {
             what: "HR estimate vs the reference's HR grid",

@@ -61,7 +61,8 @@ fn refinement_against_the_truth_recovers_the_motion() {
         psf: Psf::None,
         ..Default::default()
     };
-    let refined = refine_transforms(&frames, &start, &on, hr.view(), &op, &RefineConfig::default()).unwrap();
+    let refined =
+        refine_transforms(&frames, &start, 0, &on, hr.view(), &op, &RefineConfig::default()).unwrap();
     let est: Vec<Transform> = refined.iter().map(|r| r.transform).collect();
     let before = mean_error(&start, &truth, dim);
     let after = mean_error(&est, &truth, dim);
@@ -165,14 +166,15 @@ fn refinement_input_errors() {
     };
     let on = [false, true, true];
     let cfg = RefineConfig::default();
-    assert!(refine_transforms(&[], &[], &[], hr.view(), &op, &cfg).is_err());
-    assert!(refine_transforms(&frames, &truth[..2], &on, hr.view(), &op, &cfg).is_err());
-    assert!(refine_transforms(&frames, &truth, &on[..2], hr.view(), &op, &cfg).is_err());
+    assert!(refine_transforms(&[], &[], 0, &[], hr.view(), &op, &cfg).is_err());
+    assert!(refine_transforms(&frames, &truth[..2], 0, &on, hr.view(), &op, &cfg).is_err());
+    assert!(refine_transforms(&frames, &truth, 0, &on[..2], hr.view(), &op, &cfg).is_err());
+    assert!(refine_transforms(&frames, &truth, 3, &on, hr.view(), &op, &cfg).is_err());
     let small = hr.slice(ndarray::s![..100, ..]).to_owned();
-    assert!(refine_transforms(&frames, &truth, &on, small.view(), &op, &cfg).is_err());
+    assert!(refine_transforms(&frames, &truth, 0, &on, small.view(), &op, &cfg).is_err());
     let mut bad = hr.clone();
     bad[[3, 4]] = f32::NAN;
-    assert!(refine_transforms(&frames, &truth, &on, bad.view(), &op, &cfg).is_err());
+    assert!(refine_transforms(&frames, &truth, 0, &on, bad.view(), &op, &cfg).is_err());
     for bad_cfg in [
         RefineConfig { rounds: 0, ..cfg },
         RefineConfig { iterations: 0, ..cfg },
@@ -193,7 +195,7 @@ fn refinement_input_errors() {
             ..cfg
         },
     ] {
-        assert!(refine_transforms(&frames, &truth, &on, hr.view(), &op, &bad_cfg).is_err());
+        assert!(refine_transforms(&frames, &truth, 0, &on, hr.view(), &op, &bad_cfg).is_err());
     }
 }
 
@@ -213,5 +215,32 @@ fn a_moving_object_does_not_spoil_the_refinement() {
     assert!(
         reg_refined < 0.9 * reg_plain && eps_refined < 0.98 * eps_plain,
         "registration error {reg_plain:.4} -> {reg_refined:.4} LR px, eps_re {eps_plain:.3} -> {eps_refined:.3}"
+    );
+}
+
+#[test]
+fn any_frame_can_be_the_reference_and_frames_may_differ_in_size() {
+    let (_, mut frames, _) = aliased_burst(Scene::Buildings, 5, 12);
+    // frame 0, not the reference, is the smaller one
+    frames[0] = frames[0].slice(ndarray::s![2..70, 4..]).to_owned();
+    let mut reconstruction = ReconstructionConfig::recommended();
+    reconstruction.operator.scale = 2.0;
+    reconstruction.operator.psf = Psf::Gaussian { sigma: 0.3 };
+    let out = Pipeline::new(PipelineConfig {
+        reference: 1,
+        reconstruction,
+        refine_registration: Some(RefineConfig::default()),
+        ..Default::default()
+    })
+    .run(&frames)
+    .unwrap();
+    assert_eq!(out.image.dim(), (160, 160));
+    assert!(out.frames[1].refinement.is_none());
+    assert!(
+        out.frames
+            .iter()
+            .filter(|f| f.refinement.is_some_and(|r| r.accepted))
+            .count()
+            >= 3
     );
 }
