@@ -30,7 +30,7 @@
 //! `outlier_fraction`, `weight`, `dropped`, `reason`). On bursts sharp enough to
 //! alias (the PSF at most 0.3 LR pixels), the registered transforms are refined
 //! against the reconstruction — each frame re-registered to the frame the model
-//! predicts from the HR estimate, twice — unless `--no-refine` is given
+//! predicts from the HR estimate, up to twice — unless `--no-refine` is given
 //! (`srrecon::refine`; JSON `refinement`: accepted, motion in LR pixels, residuals);
 //! supplied transforms are used as given.
 //!
@@ -157,9 +157,9 @@ pub struct SuperresArgs {
 
     /// Skip refining the registration against the reconstruction. By default, on
     /// bursts sharp enough to alias (PSF at most 0.3 LR pixels), each registered frame
-    /// is re-registered twice to the frame the imaging model predicts from the HR
-    /// estimate, which has the frame's aliases, and the reconstruction repeated
-    /// (`srrecon::refine`; about three times the reconstruction time on such bursts)
+    /// is re-registered (up to twice) to the frame the imaging model predicts from the
+    /// HR estimate, which has the frame's aliases, and the reconstruction repeated
+    /// (`srrecon::refine`; about three times the pipeline's time on such bursts)
     #[arg(long)]
     pub no_refine: bool,
     /// Choose the map solver's regularisation weight by cross-validation over the

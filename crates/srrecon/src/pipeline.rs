@@ -342,12 +342,14 @@ impl Pipeline {
         let (rc, psf_estimate) = self.reconstruction_config(frames)?;
         let mut rec = reconstruct_weighted(frames, &transforms, cfg.reference, Some(&prior), &rc)?;
         let mut refinements: Vec<Option<FrameRefinement>> = vec![None; frames.len()];
+        if let Some(refine) = &cfg.refine_registration {
+            refine.validate()?;
+        }
         let refine = match &cfg.refine_registration {
             Some(r) if r.applies_to(&rc.operator.psf, rc.operator.scale)? => Some(r),
             _ => None,
         };
         if let Some(refine) = refine {
-            refine.validate()?;
             for _ in 0..refine.rounds {
                 let on: Vec<bool> = rec
                     .frames

@@ -53,6 +53,7 @@ use imaging::Image;
 use imaging::geometry::{Model, Transform};
 use ndarray::ArrayView2;
 use rayon::prelude::*;
+use register::gradient::central_gradient;
 use register::lsq::NormalEquations;
 use register::motion::{Frame, MAX_DOF, increment_matrix, jacobian, max_corner_displacement};
 
@@ -140,6 +141,14 @@ impl RefineConfig {
         }
         Ok(())
     }
+
+    /// Whether [`crate::Pipeline`] refines a burst imaged through `psf` at
+    /// magnification `scale`: the PSF's standard deviation in LR pixels is at most
+    /// [`RefineConfig::max_psf_sigma`].
+    pub fn applies_to(&self, psf: &crate::psf::Psf, scale: f64) -> Result<bool> {
+        let sigma_hr = Kernel::new(psf)?.variance().sqrt();
+        Ok(sigma_hr / scale <= self.max_psf_sigma)
+    }
 }
 
 /// What refinement did to one frame.
@@ -159,16 +168,6 @@ pub struct FrameRefinement {
     pub iterations: usize,
 }
 
-impl RefineConfig {
-    /// Whether [`crate::Pipeline`] refines a burst imaged through `psf` at
-    /// magnification `scale`: the PSF's standard deviation in LR pixels is at most
-    /// [`RefineConfig::max_psf_sigma`].
-    pub fn applies_to(&self, psf: &crate::psf::Psf, scale: f64) -> Result<bool> {
-        let sigma_hr = Kernel::new(psf)?.variance().sqrt();
-        Ok(sigma_hr / scale <= self.max_psf_sigma)
-    }
-}
-
 /// The HR estimate's blurred image and its gradients, row-major, sampled like the
 /// operator samples `B x`.
 struct Prediction {
@@ -184,19 +183,11 @@ impl Prediction {
     fn new(x: ArrayView2<'_, f32>, op: &OperatorConfig) -> Result<Prediction> {
         let kernel = Kernel::new(&op.psf)?;
         let b = blur(x, &kernel);
+        // row-major buffers for `gather`, as the operator samples `B x`
+        let (gx, gy) = central_gradient(b.view());
+        let row_major = |img: Image| -> Vec<f32> { img.iter().copied().collect() };
         let (h, w) = b.dim();
-        let value: Vec<f32> = b.iter().copied().collect();
-        let at = |y: usize, x: usize| value[y * w + x];
-        let mut grad_x = vec![0.0f32; h * w];
-        let mut grad_y = vec![0.0f32; h * w];
-        for y in 0..h {
-            for x in 0..w {
-                let (xl, xr) = (x.saturating_sub(1), (x + 1).min(w - 1));
-                let (yu, yd) = (y.saturating_sub(1), (y + 1).min(h - 1));
-                grad_x[y * w + x] = (at(y, xr) - at(y, xl)) / (xr - xl).max(1) as f32;
-                grad_y[y * w + x] = (at(yd, x) - at(yu, x)) / (yd - yu).max(1) as f32;
-            }
-        }
+        let (value, grad_x, grad_y) = (row_major(b), row_major(gx), row_major(gy));
         Ok(Prediction {
             dim: (h, w),
             scale: op.scale,
