@@ -88,13 +88,7 @@ impl SpectralFilter {
     /// or its ring average ([`Spectrum`]).
     fn prior_root(truth: &Image, mean: f64, kind: Spectrum) -> SpectralFilter {
         let (h, w) = truth.dim();
-        let mut planner = FftPlanner::<f64>::new();
-        let unit = SpectralFilter {
-            dim: (h, w),
-            symbol: Vec::new(),
-            row: (planner.plan_fft_forward(w), planner.plan_fft_inverse(w)),
-            col: (planner.plan_fft_forward(h), planner.plan_fft_inverse(h)),
-        };
+        let unit = SpectralFilter::plans((h, w));
         let spectrum = unit.transform(truth.iter().map(|&v| f64::from(v) - mean).collect());
         // S = |Z|² / N
         let n = (h * w) as f64;
@@ -104,6 +98,18 @@ impl SpectralFilter {
             Spectrum::Radial => radial_average(&power, h, w),
         };
         unit.with_symbol(power.iter().map(|p| p.sqrt()).collect())
+    }
+
+    /// The FFT plans of an `h x w` grid, without a transfer function (for
+    /// [`SpectralFilter::transform`] only).
+    fn plans((h, w): (usize, usize)) -> SpectralFilter {
+        let mut planner = FftPlanner::<f64>::new();
+        SpectralFilter {
+            dim: (h, w),
+            symbol: Vec::new(),
+            row: (planner.plan_fft_forward(w), planner.plan_fft_inverse(w)),
+            col: (planner.plan_fft_forward(h), planner.plan_fft_inverse(h)),
+        }
     }
 
     /// The filter with the same grid and FFT plans and transfer function `symbol`.
@@ -206,6 +212,32 @@ fn radial_average(power: &[f64], h: usize, w: usize) -> Vec<f64> {
             sum[r] / count[r].max(1) as f64
         })
         .collect()
+}
+
+/// The RMS of `err` (e.g. a reconstruction's error image) split by spatial frequency:
+/// `(below, above)` with `below² + above² = mean(err²)` (Parseval), `above` from the
+/// frequencies `|f| > cutoff` cycles per pixel. The DFT treats the image as periodic;
+/// an error image has no systematic step at its borders, so the wrap-around adds
+/// little.
+pub fn band_rms(err: &Image, cutoff: f64) -> (f64, f64) {
+    let (h, w) = err.dim();
+    if h == 0 || w == 0 {
+        return (0.0, 0.0);
+    }
+    let spectrum = SpectralFilter::plans((h, w)).transform(err.iter().map(|&v| f64::from(v)).collect());
+    let (mut below, mut above) = (0.0, 0.0);
+    for (i, c) in spectrum.iter().enumerate() {
+        let (v, u) = (i / w, i % w);
+        let fy = v.min(h - v) as f64 / h as f64;
+        let fx = u.min(w - u) as f64 / w as f64;
+        if fx.hypot(fy) > cutoff {
+            above += c.norm_sqr();
+        } else {
+            below += c.norm_sqr();
+        }
+    }
+    let n2 = ((h * w) as f64).powi(2);
+    ((below / n2).sqrt(), (above / n2).sqrt())
 }
 
 fn dot(a: &Image, b: &Image) -> f64 {
@@ -383,6 +415,23 @@ mod tests {
         let avg = radial_average(&any, h, w);
         let total = |p: &[f64]| p.iter().sum::<f64>();
         assert!((total(&any) - total(&avg)).abs() < 1e-9 * total(&any));
+    }
+
+    #[test]
+    fn the_band_rms_splits_a_two_tone_image_by_frequency() {
+        // cosines at 0.125 and 0.375 cycles/px with amplitudes 1 and 2: RMS 1/√2 and √2
+        let img = Image::from_shape_fn((32, 32), |(_, x)| {
+            let x = x as f32 * std::f32::consts::TAU;
+            (0.125 * x).cos() + 2.0 * (0.375 * x).cos()
+        });
+        let (lo, hi) = band_rms(&img, 0.25);
+        assert!(
+            (lo - 0.5f64.sqrt()).abs() < 1e-5 && (hi - 2f64.sqrt()).abs() < 1e-5,
+            "{lo} {hi}"
+        );
+        let (lo, hi) = band_rms(&img, 0.5);
+        assert!((lo - 2.5f64.sqrt()).abs() < 1e-5 && hi == 0.0, "{lo} {hi}");
+        assert_eq!(band_rms(&Image::zeros((8, 8)), 0.1), (0.0, 0.0));
     }
 
     #[test]

@@ -47,7 +47,7 @@ use srrecon::robust::RobustConfig;
 use srrecon::{FrameInputs, Pipeline, PipelineConfig, ReconstructionConfig, Solver, reconstruct_with};
 
 use crate::bounds::Figure;
-use crate::oracle::{OracleConfig, Spectrum, lmmse};
+use crate::oracle::{OracleConfig, Spectrum, band_rms, lmmse};
 
 /// Magnification of every set (thesis: "magnified by a factor of 1.8 in all the cases").
 const SCALE: f64 = 1.8;
@@ -61,6 +61,9 @@ const HR_DIM: (usize, usize) = (256, 256);
 const SR_ITERATIONS: usize = 40;
 /// HR border (pixels) left out of `eps_re`.
 pub const EVAL_MARGIN: usize = 8;
+/// The "lost band" of the error analysis: spatial frequencies where the set's Gaussian
+/// PSF keeps less than this fraction of the contrast (its MTF `exp(-2π²σ²f²)`).
+const LOST_BAND_MTF: f64 = 0.1;
 /// Set 1/3 PSF: "window 4, variance 2".
 const SIGMA_SET1: f64 = std::f64::consts::SQRT_2;
 /// Set 2 blur range: a window of 5..9 pixels read as the ±2 sigma span (95 % of the
@@ -268,7 +271,11 @@ const NOTES: &str = "## Where the error comes from (development measurements)\n\
   above 0.7x bicubic, because each frame's own fall-off leaves the reference's bright parts seen by darker frames \
   (fewer effective frames; `datasets/bounds.toml` holds the oracle above 0.7 there). The recommended \
   (nonlinear) reconstruction beats the isotropic oracle on set 1 at every σ, on set 3 at σ 1 and 1.73 and, \
-  given the known blur fields, on set 2.\n\
+  given the known blur fields, on set 2. The lighting's non-stationarity is not what costs it on set 3: \
+  reconstructing the unlit scene from every frame's true gain (a stationary scene, as the oracle has it) changes \
+  its ε_re by about a per cent (live column \"on the unlit scene\"). What separates it from the oracle there is \
+  error below the PSF's cutoff (weak texture the prior flattens); what keeps both above 0.7 is the error above \
+  it, the detail the blur removed (\"Where the error lies\", live).\n\
 - **Noise amplification.** Unregularised L1 (and least squares, which diverges past ~30 CG iterations) fits \
   the noise and model error; the recommended reconstruction is far below the L1 column at σ = 1 and \
   a few per cent below it at σ = 6 (compare \"Ideal, L1 / bicubic\" with \"recommended / bicubic\" above).\n\
@@ -327,6 +334,14 @@ struct Row {
     oracle: (f64, f64),
     /// MAP after phase registration.
     phase_map: f64,
+    /// Set 3: MAP with true transforms reconstructing the *unlit* scene from every
+    /// frame's true gain field (a stationary scene for the prior), then lit by the
+    /// reference's gain: eps_re.
+    unlit_map: Option<f64>,
+    /// The lost band's cutoff (cycles / HR px, [`LOST_BAND_MTF`]) and the error RMS
+    /// below and above it ([`band_rms`]) of the recommended reconstruction (true
+    /// transforms), of the periodogram oracle and of bicubic.
+    lost_band: (f64, [(f64, f64); 3]),
     /// (eps_ms, eps_re, frames dropped) for RANSAC, GD, phase.
     methods: Vec<(f64, f64, usize)>,
 }
@@ -587,6 +602,7 @@ fn run_level(root: &Path, level: &Level) -> Result<Row, String> {
     // the frames' noise and their 8-bit quantisation (uniform, variance 1/12)
     let noise_variance = level.sigma * level.sigma + 1.0 / 12.0;
     let mut oracle = [f64::NAN; 2];
+    let mut periodogram_estimate = None;
     for (o, spectrum) in oracle.iter_mut().zip([Spectrum::Radial, Spectrum::Periodogram]) {
         let cfg = OracleConfig {
             spectrum,
@@ -605,7 +621,26 @@ fn run_level(root: &Path, level: &Level) -> Result<Row, String> {
             None => out.image,
         };
         *o = eps_re(&est, &truth)?;
+        if spectrum == Spectrum::Periodogram {
+            periodogram_estimate = Some(est);
+        }
     }
+    let unlit_map = match &reference_gain {
+        Some(g) => Some(unlit_reconstruction(
+            &oracle_op, &frames, &bic, g, &map_cfg, &truth,
+        )?),
+        None => None,
+    };
+    let lost_band = {
+        let sigma = match rcfg.operator.psf {
+            Psf::Gaussian { sigma } if sigma > 0.0 => sigma,
+            _ => return Err("the lost band needs a Gaussian PSF".into()),
+        };
+        let cutoff = (-LOST_BAND_MTF.ln() / 2.0).sqrt() / (std::f64::consts::PI * sigma);
+        let split = |est: &Image| band_rms(&inner(&(est - &truth)), cutoff);
+        let oracle_split = periodogram_estimate.as_ref().map_or((f64::NAN, f64::NAN), split);
+        (cutoff, [split(&ideal_map.image), oracle_split, split(&bic)])
+    };
     let (ideal_map_field, ideal_map_relative) = match known_fields {
         Some(fields) => {
             let cfg = ReconstructionConfig {
@@ -679,8 +714,33 @@ fn run_level(root: &Path, level: &Level) -> Result<Row, String> {
         ideal_map_relative,
         oracle: (oracle[0], oracle[1]),
         phase_map: eps_re(&phase_map.image, &truth)?,
+        unlit_map,
+        lost_band,
         methods,
     })
+}
+
+/// The recommended MAP solve of the unlit scene: `op` carries every frame's true gain
+/// field (the reference's too), the pilot is the bicubic reference divided by its gain,
+/// and the estimate is lit by `reference_gain` again for `eps_re` against `truth`.
+fn unlit_reconstruction(
+    op: &Operator,
+    frames: &[Image],
+    bicubic: &Image,
+    reference_gain: &Image,
+    config: &ReconstructionConfig,
+    truth: &Image,
+) -> Result<f64, String> {
+    let Solver::Map(map_cfg) = config.solver else {
+        return Err("the recommended solver is not MAP".into());
+    };
+    let weights: Vec<Image> = (0..op.len())
+        .map(|k| op.support(k).ok_or_else(|| format!("frame {k} has no support")))
+        .collect::<Result<_, _>>()?;
+    let system = srrecon::system::System::new(op, frames, &weights).map_err(err("unlit system"))?;
+    let pilot = bicubic / reference_gain;
+    let (x, _) = srrecon::map::map(&system, pilot.view(), &map_cfg).map_err(err("unlit MAP"))?;
+    eps_re(&(x * reference_gain), truth)
 }
 
 fn table(rows: &[Row]) -> String {
@@ -730,6 +790,18 @@ fn target_note(ratio: f64, t: Option<f64>) -> String {
     }
 }
 
+/// The cells "ε_re | ratio to bicubic (target note)" of an optional column (dashes
+/// where the set does not have it).
+fn ratio_cells(value: Option<f64>, bicubic: f64, t: Option<f64>) -> String {
+    match value {
+        Some(f) => {
+            let fr = f / bicubic;
+            format!(" {f:.3} | {fr:.3}{} |", target_note(fr, t))
+        }
+        None => " – | – |".into(),
+    }
+}
+
 fn recommended_table(set: u32, rows: &[Row]) -> String {
     let field = rows.iter().any(|r| r.ideal_map_field.is_some());
     let mut s = String::from(
@@ -738,6 +810,10 @@ fn recommended_table(set: u32, rows: &[Row]) -> String {
     if field {
         s += " Ideal, recommended + estimated blur fields ε_re | + estimated fields / bicubic | Ideal, recommended + known relative blur ε_re | + known relative / bicubic | Ideal, recommended + known blur fields ε_re | + known fields / bicubic |";
     }
+    let unlit = rows.iter().any(|r| r.unlit_map.is_some());
+    if unlit {
+        s += " Ideal, recommended on the unlit scene (true gains) ε_re | + unlit / bicubic |";
+    }
     s += " Ideal, recommended + cross-validated c_λ ε_re (c_λ) | + cross-validated / bicubic |";
     if field {
         s += " Ideal, + estimated fields + cross-validated ε_re | + fields + cross-validated / bicubic |";
@@ -745,6 +821,9 @@ fn recommended_table(set: u32, rows: &[Row]) -> String {
     s += " Phase, recommended ε_re | phase recommended / bicubic | Linear oracle, isotropic spectrum ε_re | / bicubic | Linear oracle, periodogram ε_re | / bicubic |\n|---|---|---|---|---|---|";
     if field {
         s += "---|---|---|---|---|---|---|---|";
+    }
+    if unlit {
+        s += "---|---|";
     }
     s += "---|---|---|---|---|---|---|---|\n";
     for r in rows {
@@ -762,26 +841,17 @@ fn recommended_table(set: u32, rows: &[Row]) -> String {
         );
         if field {
             for v in [r.ideal_map_estimated, r.ideal_map_relative, r.ideal_map_field] {
-                match v {
-                    Some(f) => {
-                        let fr = f / r.bicubic;
-                        s += &format!(" {f:.3} | {fr:.3}{} |", target_note(fr, t));
-                    }
-                    None => s += " – | – |",
-                }
+                s += &ratio_cells(v, r.bicubic, t);
             }
+        }
+        if unlit {
+            s += &ratio_cells(r.unlit_map, r.bicubic, t);
         }
         let (cv, c) = r.ideal_map_cv;
         let cvr = cv / r.bicubic;
         s += &format!(" {cv:.3} ({c:.3}) | {cvr:.3}{} |", target_note(cvr, t));
         if field {
-            match r.ideal_map_estimated_cv {
-                Some(f) => {
-                    let fr = f / r.bicubic;
-                    s += &format!(" {f:.3} | {fr:.3}{} |", target_note(fr, t));
-                }
-                None => s += " – | – |",
-            }
+            s += &ratio_cells(r.ideal_map_estimated_cv, r.bicubic, t);
         }
         s += &format!(
             " {:.3} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} |\n",
@@ -801,59 +871,58 @@ fn recommended_table(set: u32, rows: &[Row]) -> String {
 fn figures(set: u32, rows: &[Row]) -> Vec<Figure> {
     let mut out = Vec::new();
     for r in rows {
-        let key = |name: &str| format!("superres/set{set}/s{:.2}/{name}", r.sigma);
         let phase = r.methods.last().map_or(f64::NAN, |m| m.1);
-        out.push(Figure {
-            key: key("ideal_l1_over_bicubic"),
-            value: r.ideal / r.bicubic,
-        });
-        out.push(Figure {
-            key: key("phase_l1_over_ideal_l1"),
-            value: phase / r.ideal,
-        });
-        out.push(Figure {
-            key: key("ideal_recommended_over_bicubic"),
-            value: r.ideal_map.0 / r.bicubic,
-        });
-        out.push(Figure {
-            key: key("phase_recommended_over_bicubic"),
-            value: r.phase_map / r.bicubic,
-        });
-        out.push(Figure {
-            key: key("linear_oracle_isotropic_over_bicubic"),
-            value: r.oracle.0 / r.bicubic,
-        });
-        out.push(Figure {
-            key: key("linear_oracle_periodogram_over_bicubic"),
-            value: r.oracle.1 / r.bicubic,
-        });
-        if let Some(f) = r.ideal_map_estimated {
-            out.push(Figure {
-                key: key("ideal_recommended_estimated_blur_over_bicubic"),
-                value: f / r.bicubic,
-            });
-        }
-        out.push(Figure {
-            key: key("ideal_recommended_cv_over_bicubic"),
-            value: r.ideal_map_cv.0 / r.bicubic,
-        });
-        if let Some(f) = r.ideal_map_estimated_cv {
-            out.push(Figure {
-                key: key("ideal_recommended_estimated_blur_cv_over_bicubic"),
-                value: f / r.bicubic,
-            });
-        }
-        if let Some(f) = r.ideal_map_relative {
-            out.push(Figure {
-                key: key("ideal_recommended_relative_blur_over_bicubic"),
-                value: f / r.bicubic,
-            });
-        }
-        if let Some(f) = r.ideal_map_field {
-            out.push(Figure {
-                key: key("ideal_recommended_blur_field_over_bicubic"),
-                value: f / r.bicubic,
-            });
+        let over_bicubic = |v: Option<f64>| v.map(|v| v / r.bicubic);
+        // (name, value); a `None` value is a column this set does not have
+        let named = [
+            ("ideal_l1_over_bicubic", Some(r.ideal / r.bicubic)),
+            ("phase_l1_over_ideal_l1", Some(phase / r.ideal)),
+            (
+                "ideal_recommended_over_bicubic",
+                over_bicubic(Some(r.ideal_map.0)),
+            ),
+            ("phase_recommended_over_bicubic", over_bicubic(Some(r.phase_map))),
+            (
+                "linear_oracle_isotropic_over_bicubic",
+                over_bicubic(Some(r.oracle.0)),
+            ),
+            (
+                "linear_oracle_periodogram_over_bicubic",
+                over_bicubic(Some(r.oracle.1)),
+            ),
+            (
+                "ideal_recommended_estimated_blur_over_bicubic",
+                over_bicubic(r.ideal_map_estimated),
+            ),
+            (
+                "ideal_recommended_cv_over_bicubic",
+                over_bicubic(Some(r.ideal_map_cv.0)),
+            ),
+            (
+                "ideal_recommended_estimated_blur_cv_over_bicubic",
+                over_bicubic(r.ideal_map_estimated_cv),
+            ),
+            ("ideal_recommended_unlit_over_bicubic", over_bicubic(r.unlit_map)),
+            (
+                "ideal_recommended_lost_band_error_over_bicubic",
+                over_bicubic(Some(r.lost_band.1[0].1)),
+            ),
+            (
+                "ideal_recommended_relative_blur_over_bicubic",
+                over_bicubic(r.ideal_map_relative),
+            ),
+            (
+                "ideal_recommended_blur_field_over_bicubic",
+                over_bicubic(r.ideal_map_field),
+            ),
+        ];
+        for (name, value) in named {
+            if let Some(value) = value {
+                out.push(Figure {
+                    key: format!("superres/set{set}/s{:.2}/{name}", r.sigma),
+                    value,
+                });
+            }
         }
     }
     out
@@ -868,6 +937,7 @@ pub fn tables(gen_dir: &Path, out_md: &Path) -> Result<(String, Vec<Figure>), St
     let manifest: Manifest = serde_json::from_str(&text).map_err(err("parse superres manifest"))?;
     let t0 = Instant::now();
     let mut figs = Vec::new();
+    let mut lost = String::new();
     let mut md = String::from("# Multi-frame super-resolution (thesis ch 3.7.3, Table 3.3)\n\n");
     md += &format!(
         "Generated by `cargo xtask tables` from `cargo xtask datasets` (scene `{}`, HR {}x{}, {FRAMES} LR frames, \
@@ -917,6 +987,22 @@ pub fn tables(gen_dir: &Path, out_md: &Path) -> Result<(String, Vec<Figure>), St
             recommended_table(set, &rows)
         );
         figs.extend(figures(set, &rows));
+        for r in &rows {
+            let (cutoff, [rec, oracle, bic]) = r.lost_band;
+            lost += &format!(
+                "| {set} | {:.2} | {cutoff:.3} | {:.3} | {:.2} / {:.2} | {:.3} | {:.2} / {:.2} | {:.3} | {:.2} / {:.2} |\n",
+                r.sigma,
+                r.ideal_map.0 / r.bicubic,
+                rec.0,
+                rec.1,
+                rec.1 / r.bicubic,
+                oracle.0,
+                oracle.1,
+                oracle.1 / r.bicubic,
+                bic.0,
+                bic.1,
+            );
+        }
         if set == 1 {
             md += "Thesis Table 3.3 (its own scene and sizes):\n\n| σ | Bicubic ε_re | Ideal reg. ε_re | RANSAC ε_ms | RANSAC ε_re | GD ε_ms | GD ε_re | Proposed ε_ms | Proposed ε_re |\n|---|---|---|---|---|---|---|---|---|\n";
             for r in THESIS_TABLE_3_3 {
@@ -934,6 +1020,20 @@ pub fn tables(gen_dir: &Path, out_md: &Path) -> Result<(String, Vec<Figure>), St
             );
         }
     }
+    md += &format!(
+        "## Where the error lies (live)\n\n\
+         The error RMS (grey levels, interior) split at the frequency where the set's PSF keeps {:.0} % of the contrast \
+         (set 2: the mid-range PSF): below / above it, and the part above it alone as a ratio to bicubic's ε_re, for the \
+         recommended reconstruction with true transforms, the periodogram linear oracle and bicubic (ε_re² = below² + above²). \
+         Above the cutoff the frames keep a tenth or less of the scene's contrast: a ratio ≤ 0.7 needs the error there \
+         alone below 0.7 x bicubic, with little room left below it — on set 3 at σ 6 the oracle's own error above the \
+         cutoff is already about 0.65 x bicubic. Below the cutoff the recommended reconstruction leaves more than the oracle \
+         on set 2 (its single PSF; the blur-field columns close part of that) and at σ 6 (the prior flattens weak \
+         texture the data still carry).\n\n\
+         | set | σ | cutoff (cycles / HR px) | recommended / bicubic | recommended below / above | above / bicubic | periodogram oracle below / above | above / bicubic | bicubic below / above |\n\
+         |---|---|---|---|---|---|---|---|---|\n{lost}\n",
+        100.0 * LOST_BAND_MTF
+    );
     md += NOTES;
     md += &format!("\nRun time: {:.1} s.\n", t0.elapsed().as_secs_f64());
     if let Some(dir) = out_md.parent() {
