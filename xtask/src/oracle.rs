@@ -187,12 +187,17 @@ fn preconditioner(
     Ok(root.with_symbol(symbol))
 }
 
+/// `|f|` (cycles per pixel) of DFT bin `(v, u)` on an `h x w` grid.
+fn frequency(v: usize, u: usize, h: usize, w: usize) -> f64 {
+    let fy = v.min(h - v) as f64 / h as f64;
+    let fx = u.min(w - u) as f64 / w as f64;
+    fx.hypot(fy)
+}
+
 /// The ring of `(v, u)` on an `h x w` DFT grid: `|f|` in units of the coarser axis's
 /// frequency step, rounded.
 fn ring(v: usize, u: usize, h: usize, w: usize) -> usize {
-    let fy = v.min(h - v) as f64 / h as f64;
-    let fx = u.min(w - u) as f64 / w as f64;
-    (fx.hypot(fy) * h.min(w) as f64).round() as usize
+    (frequency(v, u, h, w) * h.min(w) as f64).round() as usize
 }
 
 /// `power` averaged over rings of equal `|f|` (the DC term stays on its own).
@@ -227,10 +232,7 @@ pub fn band_rms(err: &Image, cutoff: f64) -> (f64, f64) {
     let spectrum = SpectralFilter::plans((h, w)).transform(err.iter().map(|&v| f64::from(v)).collect());
     let (mut below, mut above) = (0.0, 0.0);
     for (i, c) in spectrum.iter().enumerate() {
-        let (v, u) = (i / w, i % w);
-        let fy = v.min(h - v) as f64 / h as f64;
-        let fx = u.min(w - u) as f64 / w as f64;
-        if fx.hypot(fy) > cutoff {
+        if frequency(i / w, i % w, h, w) > cutoff {
             above += c.norm_sqr();
         } else {
             below += c.norm_sqr();

@@ -274,8 +274,7 @@ const NOTES: &str = "## Where the error comes from (development measurements)\n\
   given the known blur fields, on set 2. The lighting's non-stationarity is not what costs it on set 3: \
   reconstructing the unlit scene from every frame's true gain (a stationary scene, as the oracle has it) changes \
   its ε_re by about a per cent (live column \"on the unlit scene\"). What separates it from the oracle there is \
-  error below the PSF's cutoff (weak texture the prior flattens); what keeps both above 0.7 is the error above \
-  it, the detail the blur removed (\"Where the error lies\", live).\n\
+  error below the PSF's cutoff; what keeps both above 0.7 is the error above it, the detail the blur removed (\"Where the error lies\", live).\n\
 - **Noise amplification.** Unregularised L1 (and least squares, which diverges past ~30 CG iterations) fits \
   the noise and model error; the recommended reconstruction is far below the L1 column at σ = 1 and \
   a few per cent below it at σ = 6 (compare \"Ideal, L1 / bicubic\" with \"recommended / bicubic\" above).\n\
@@ -338,12 +337,23 @@ struct Row {
     /// frame's true gain field (a stationary scene for the prior), then lit by the
     /// reference's gain: eps_re.
     unlit_map: Option<f64>,
-    /// The lost band's cutoff (cycles / HR px, [`LOST_BAND_MTF`]) and the error RMS
-    /// below and above it ([`band_rms`]) of the recommended reconstruction (true
-    /// transforms), of the periodogram oracle and of bicubic.
-    lost_band: (f64, [(f64, f64); 3]),
+    /// The error split at the lost band's cutoff.
+    lost_band: LostBand,
     /// (eps_ms, eps_re, frames dropped) for RANSAC, GD, phase.
     methods: Vec<(f64, f64, usize)>,
+}
+
+/// The error RMS below and above the lost band's cutoff ([`band_rms`]).
+#[derive(Debug, Clone, Copy)]
+struct LostBand {
+    /// Cycles / HR px where the set's PSF keeps [`LOST_BAND_MTF`] of the contrast.
+    cutoff: f64,
+    /// The recommended reconstruction with true transforms: (below, above).
+    recommended: (f64, f64),
+    /// The periodogram linear oracle.
+    oracle: (f64, f64),
+    /// Bicubic interpolation.
+    bicubic: (f64, f64),
 }
 
 const METHODS: [(register::Method, &str); 3] = [
@@ -638,8 +648,12 @@ fn run_level(root: &Path, level: &Level) -> Result<Row, String> {
         };
         let cutoff = (-LOST_BAND_MTF.ln() / 2.0).sqrt() / (std::f64::consts::PI * sigma);
         let split = |est: &Image| band_rms(&inner(&(est - &truth)), cutoff);
-        let oracle_split = periodogram_estimate.as_ref().map_or((f64::NAN, f64::NAN), split);
-        (cutoff, [split(&ideal_map.image), oracle_split, split(&bic)])
+        LostBand {
+            cutoff,
+            recommended: split(&ideal_map.image),
+            oracle: periodogram_estimate.as_ref().map_or((f64::NAN, f64::NAN), split),
+            bicubic: split(&bic),
+        }
     };
     let (ideal_map_field, ideal_map_relative) = match known_fields {
         Some(fields) => {
@@ -875,7 +889,7 @@ fn figures(set: u32, rows: &[Row]) -> Vec<Figure> {
         let over_bicubic = |v: Option<f64>| v.map(|v| v / r.bicubic);
         // (name, value); a `None` value is a column this set does not have
         let named = [
-            ("ideal_l1_over_bicubic", Some(r.ideal / r.bicubic)),
+            ("ideal_l1_over_bicubic", over_bicubic(Some(r.ideal))),
             ("phase_l1_over_ideal_l1", Some(phase / r.ideal)),
             (
                 "ideal_recommended_over_bicubic",
@@ -905,7 +919,7 @@ fn figures(set: u32, rows: &[Row]) -> Vec<Figure> {
             ("ideal_recommended_unlit_over_bicubic", over_bicubic(r.unlit_map)),
             (
                 "ideal_recommended_lost_band_error_over_bicubic",
-                over_bicubic(Some(r.lost_band.1[0].1)),
+                over_bicubic(Some(r.lost_band.recommended.1)),
             ),
             (
                 "ideal_recommended_relative_blur_over_bicubic",
@@ -988,7 +1002,12 @@ pub fn tables(gen_dir: &Path, out_md: &Path) -> Result<(String, Vec<Figure>), St
         );
         figs.extend(figures(set, &rows));
         for r in &rows {
-            let (cutoff, [rec, oracle, bic]) = r.lost_band;
+            let LostBand {
+                cutoff,
+                recommended: rec,
+                oracle,
+                bicubic: bic,
+            } = r.lost_band;
             lost += &format!(
                 "| {set} | {:.2} | {cutoff:.3} | {:.3} | {:.2} / {:.2} | {:.3} | {:.2} / {:.2} | {:.3} | {:.2} / {:.2} |\n",
                 r.sigma,
@@ -1028,8 +1047,7 @@ pub fn tables(gen_dir: &Path, out_md: &Path) -> Result<(String, Vec<Figure>), St
          Above the cutoff the frames keep a tenth or less of the scene's contrast: a ratio ≤ 0.7 needs the error there \
          alone below 0.7 x bicubic, with little room left below it — on set 3 at σ 6 the oracle's own error above the \
          cutoff is already about 0.65 x bicubic. Below the cutoff the recommended reconstruction leaves more than the oracle \
-         on set 2 (its single PSF; the blur-field columns close part of that) and at σ 6 (the prior flattens weak \
-         texture the data still carry).\n\n\
+         on set 2 (its single PSF; the blur-field columns close part of that) and at σ 6.\n\n\
          | set | σ | cutoff (cycles / HR px) | recommended / bicubic | recommended below / above | above / bicubic | periodogram oracle below / above | above / bicubic | bicubic below / above |\n\
          |---|---|---|---|---|---|---|---|---|\n{lost}\n",
         100.0 * LOST_BAND_MTF
