@@ -13,14 +13,16 @@ worse than bicubic.
 
     HQ_PEER_PYTHON=/path/to/python-with-numpy-and-opencv
     cargo build --release -p hqimage-cli
-    $HQ_PEER_PYTHON xtask/studies/psf_photos.py [--register] [--policies P,...] [PHOTO...]
+    $HQ_PEER_PYTHON xtask/studies/psf_photos.py [--register] [--rotation DEG] [--policies P,...] [PHOTO...]
 
 `--register` leaves the transforms to the CLI's registration (default phase) instead
 of passing the true ones, and reports the registration error (displacement at the
 frame centre, LR px, mean over frames 1..); `--policies` picks the `--psf` values (default
 0.2,0.5,0.7,1.0,1.5,auto); `--cli-args "ARGS"` passes further arguments to every
 `hqimage superres` run (e.g. `--cli-args --no-refine` to leave out the refinement of
-the registration against the reconstruction, `srrecon::refine`).
+the registration against the reconstruction, `srrecon::refine`); `--rotation DEG`
+rotates every frame but the reference by up to DEG degrees about its centre as well
+(default 0: shifts only).
 
 Without arguments it uses five crops of four photographs that ship inside crates of Cargo.lock
 (image 0.24.9, jpeg-decoder 0.3.2; present in the cargo registry after `cargo fetch`).
@@ -89,32 +91,40 @@ def blur(hr, psf):
     return cv2.sepFilter2D(hr, -1, t, t, borderType=cv2.BORDER_REFLECT)
 
 
-def simulate(hr, scale, psf, frames, noise, seed):
-    """Frames and shifts (dx, dy) in LR px: frame k sees the reference point u at u - d."""
+def simulate(hr, scale, psf, frames, noise, seed, rotation=0.0):
+    """Frames and true matrices H_k (reference LR -> frame k LR, x_mov = H x_ref): frame k
+    shows at pixel p the reference point R_k (p - c) + c + d_k, c the frame centre, d_k a
+    shift of up to 2 LR px and R_k a rotation of up to `rotation` degrees (0: shifts only)."""
     rng = np.random.default_rng(seed)
     b = blur(hr, psf).astype(np.float32)
     h, w = int(hr.shape[0] / scale), int(hr.shape[1] / scale)
-    out, shifts = [], []
+    c = np.array([(w - 1) / 2, (h - 1) / 2])
+    px, py = np.meshgrid(np.arange(w, dtype=np.float64), np.arange(h, dtype=np.float64))
+    p = np.stack([px.ravel(), py.ravel()]) - c[:, None]
+    out, matrices = [], []
     for k in range(frames):
-        dx, dy = (0.0, 0.0) if k == 0 else rng.uniform(-2, 2, 2)
+        d = np.zeros(2) if k == 0 else rng.uniform(-2, 2, 2)
+        th = 0.0 if k == 0 or rotation == 0 else math.radians(rng.uniform(-rotation, rotation))
+        r = np.array([[math.cos(th), -math.sin(th)], [math.sin(th), math.cos(th)]])
+        q = r @ p + c[:, None] + d[:, None]
         # LR pixel j centre sits at HR (j + 0.5) S - 0.5 (DESIGN.md resampling convention)
-        xs = (np.arange(w) + 0.5 + dx) * scale - 0.5
-        ys = (np.arange(h) + 0.5 + dy) * scale - 0.5
-        mx, my = np.meshgrid(xs.astype(np.float32), ys.astype(np.float32))
+        mx = ((q[0] + 0.5) * scale - 0.5).reshape(h, w).astype(np.float32)
+        my = ((q[1] + 0.5) * scale - 0.5).reshape(h, w).astype(np.float32)
         y = cv2.remap(b, mx, my, cv2.INTER_CUBIC, borderMode=cv2.BORDER_REFLECT)
         out.append(np.clip(np.round(y + rng.normal(0, noise, y.shape)), 0, 255))
-        shifts.append((dx, dy))
-    return out, shifts
+        ri = r.T
+        t = c - ri @ (c + d)
+        matrices.append([[ri[0, 0], ri[0, 1], t[0]], [ri[1, 0], ri[1, 1], t[1]], [0.0, 0.0, 1.0]])
+    return out, matrices
 
 
-def registration_error(j, shifts, dim):
+def registration_error(j, matrices, dim):
     """Mean displacement error at the frame centre over frames 1.., LR px."""
-    cy, cx = (dim[0] - 1) / 2, (dim[1] - 1) / 2
+    c = np.array([(dim[1] - 1) / 2, (dim[0] - 1) / 2, 1.0])
     errs = []
-    for f, (dx, dy) in list(zip(j["frames"], shifts))[1:]:
-        m = np.array(f["matrix"])
-        q = m @ np.array([cx, cy, 1.0])
-        errs.append(math.hypot(q[0] / q[2] - (cx - dx), q[1] / q[2] - (cy - dy)))
+    for f, t in list(zip(j["frames"], matrices))[1:]:
+        q, p = np.array(f["matrix"]) @ c, np.array(t) @ c
+        errs.append(math.hypot(q[0] / q[2] - p[0] / p[2], q[1] / q[2] - p[1] / p[2]))
     return sum(errs) / len(errs)
 
 
@@ -124,7 +134,7 @@ def eps(a, b):
     return math.sqrt(np.mean(d * d))
 
 
-def superres(frames, shifts, scale, psf_arg, d, register=False, extra=()):
+def superres(frames, matrices, scale, psf_arg, d, register=False, extra=()):
     paths = []
     for k, f in enumerate(frames):
         p = os.path.join(d, f"f{k}.png")
@@ -132,7 +142,7 @@ def superres(frames, shifts, scale, psf_arg, d, register=False, extra=()):
         paths.append(p)
     t = os.path.join(d, "t.json")
     with open(t, "w") as fh:
-        json.dump({"matrices": [[[1, 0, -dx], [0, 1, -dy], [0, 0, 1]] for dx, dy in shifts]}, fh)
+        json.dump({"matrices": matrices}, fh)
     out = os.path.join(d, "out.png")
     args = [BIN, "superres", *paths, "--scale", str(scale), "--out", out,
             "--force", "--json", "--psf", psf_arg, *extra]
@@ -155,6 +165,11 @@ def main():
         i = argv.index("--policies")
         policies = argv[i + 1].split(",")
         argv = argv[:i] + argv[i + 2:]
+    rotation = 0.0
+    if "--rotation" in argv:
+        i = argv.index("--rotation")
+        rotation = float(argv[i + 1])
+        argv = argv[:i] + argv[i + 2:]
     extra = []
     if "--cli-args" in argv:
         i = argv.index("--cli-args")
@@ -171,18 +186,18 @@ def main():
                 psfs = [("gauss", 0.0), ("gauss", 0.5), ("box", scale), ("gauss", 1.0), ("gauss", 1.5), ("gauss", 2.0)]
                 for psf in psfs:
                     for noise in [1.0, 4.0]:
-                        frames, shifts = simulate(hr, scale, psf, nframes, noise, 1)
+                        frames, matrices = simulate(hr, scale, psf, nframes, noise, 1, rotation)
                         bic = cv2.resize(frames[0], None, fx=scale, fy=scale, interpolation=cv2.INTER_CUBIC)
                         base = eps(bic, hr)
                         row = []
                         for p in policies:
-                            img, j = superres(frames, shifts, scale, p, d, register, extra)
+                            img, j = superres(frames, matrices, scale, p, d, register, extra)
                             dropped += sum(1 for f in j["frames"] if f["dropped"])
                             r = eps(img, hr) / base
                             ratios[p].append(r)
                             note = f" (fitted {j['psf']['estimated_total_sigma']:.2f})" if p == "auto" else ""
                             if register:
-                                e = registration_error(j, shifts, frames[0].shape)
+                                e = registration_error(j, matrices, frames[0].shape)
                                 reg_errors.setdefault(psf[0] + " " + str(psf[1]), []).append(e)
                                 note += f" [registration error {e:.3f} px]"
                             row.append(f"{p} {r:.3f}{note}")

@@ -28,8 +28,12 @@
 //! explain (a moving object) are left out of it pixel by pixel, whole frames that do
 //! not fit are down-weighted or dropped (`srrecon::FrameWeighting`; JSON
 //! `outlier_fraction`, `weight`, `dropped`, `reason`). On bursts sharp enough to
-//! alias (the PSF at most 0.3 LR pixels), the registered transforms are refined
-//! against the reconstruction — each frame re-registered to the frame the model
+//! alias (the PSF at most 0.3 LR pixels), a registration with a model richer than
+//! translation is weighed against a translation-only one, and the transforms whose
+//! reconstruction predicts the frames better are kept (aliasing biases the richer
+//! model's extra terms; JSON `motion_comparison`: both misfits in grey levels and
+//! `kept_translation`; `--keep-model` skips it); then the registered transforms are
+//! refined against the reconstruction — each frame re-registered to the frame the model
 //! predicts from the HR estimate, up to twice — unless `--no-refine` is given
 //! (`srrecon::refine`; JSON `refinement`: accepted, motion in LR pixels, residuals);
 //! supplied transforms are used as given.
@@ -162,6 +166,13 @@ pub struct SuperresArgs {
     /// (`srrecon::refine`; about three times the pipeline's time on such bursts)
     #[arg(long)]
     pub no_refine: bool,
+    /// Keep the registration's model (--model) on aliased bursts. By default, with a
+    /// model richer than translation, such bursts are also registered with
+    /// translations only and the transforms whose reconstruction predicts the frames
+    /// better are kept: aliasing biases the richer model's extra terms far more than a
+    /// shift (`srrecon::refine`, "Which motion model"). Off with --no-refine too
+    #[arg(long)]
+    pub keep_model: bool,
     /// Choose the map solver's regularisation weight by cross-validation over the
     /// frames (3-12 times slower; helps where the calibrated weight is far from the burst's best, on average no better).
     #[arg(long)]
@@ -296,7 +307,10 @@ pub fn run(args: &SuperresArgs) -> CliResult<()> {
     }
     cfg.reconstruction.blur_field = args.blur_field.then(BlurFieldConfig::default);
     cfg.reconstruction.illumination = (!args.no_illumination).then(IlluminationConfig::default);
-    cfg.refine_registration = (!args.no_refine).then(RefineConfig::default);
+    cfg.refine_registration = (!args.no_refine).then(|| RefineConfig {
+        compare_translation: !args.keep_model,
+        ..RefineConfig::default()
+    });
     cfg.reconstruction.solver = match args.solver {
         SolverChoice::L1 => Solver::default(),
         SolverChoice::Map => {
@@ -434,6 +448,11 @@ pub fn run(args: &SuperresArgs) -> CliResult<()> {
                 SolverChoice::L1 => "l1",
             },
             "psf": psf,
+            "motion_comparison": luma.motion_comparison.map(|c| serde_json::json!({
+                "misfit": c.misfit,
+                "translation_misfit": c.translation_misfit,
+                "kept_translation": c.kept_translation,
+            })),
             "regularization": map,
             "iterations": luma.reconstruction.solve.iterations,
             "frames": frames,

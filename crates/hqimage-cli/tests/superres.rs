@@ -289,3 +289,48 @@ fn superres_bad_usage_exits_2() {
     );
     assert!(!out.exists());
 }
+
+#[test]
+fn superres_weighs_the_model_against_translations_on_aliased_bursts() {
+    // a point-sampled (aliased) burst moved by shifts only, registered by the CLI
+    let d = scratch("motion-model");
+    let hr = imaging::scenes::render(imaging::scenes::Scene::Foliage, (128, 160), 6).unwrap();
+    let shifts = [(0.0, 0.0), (0.5, 0.25), (0.25, 0.5), (0.75, 0.75), (1.25, 0.5)];
+    let (frames, _) = write_burst(&d, &hr, &shifts, &imaging::resample::Psf::None, &[1.0; 5]);
+    let run = |extra: &[&str]| -> serde_json::Value {
+        let o = bin()
+            .arg("superres")
+            .args(&frames)
+            .args(["--scale", "2", "--json", "--force", "--out"])
+            .arg(d.join("hr.png"))
+            .args(extra)
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        serde_json::from_slice(&o.stdout).expect("one JSON object")
+    };
+    let v = run(&[]);
+    let c = &v["motion_comparison"];
+    let (given, shift) = (
+        c["misfit"].as_f64().unwrap(),
+        c["translation_misfit"].as_f64().unwrap(),
+    );
+    assert!(given.is_finite() && shift.is_finite(), "{c}");
+    assert_eq!(c["kept_translation"].as_bool().unwrap(), shift < given, "{c}");
+    // the kept frames' transforms are translations exactly when translations won
+    let linear_is_identity = v["frames"].as_array().unwrap().iter().all(|f| {
+        let m = &f["matrix"];
+        let at = |i: usize, j: usize| m[i][j].as_f64().unwrap();
+        (at(0, 0) - 1.0).abs() < 1e-12 && at(0, 1).abs() < 1e-12 && at(1, 0).abs() < 1e-12
+    });
+    if shift < given {
+        assert!(linear_is_identity, "{v}");
+    }
+    for off in [
+        &["--keep-model"][..],
+        &["--no-refine"],
+        &["--model", "translation"],
+    ] {
+        assert!(run(off)["motion_comparison"].is_null(), "{off:?}");
+    }
+}

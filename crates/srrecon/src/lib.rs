@@ -68,7 +68,10 @@
 //!   re-registered to the frame the model predicts from the HR estimate, which has the
 //!   frame's aliases, then the reconstruction repeated ([`PipelineConfig::refine_registration`],
 //!   the CLI's default on bursts whose PSF is at most 0.3 LR pixels; photographs
-//!   registered by the CLI: 0.738x -> 0.724x bicubic, 0.668x with the true transforms).
+//!   registered by the CLI: 0.738x -> 0.724x bicubic, 0.668x with the true transforms),
+//!   after a check of a richer registration model against translations, which
+//!   aliasing biases less ([`refine::prediction_misfit`]; the same photographs 0.724x
+//!   -> 0.686x).
 //! - [`baseline::bicubic`]: the bicubic baseline of every SR table.
 //!
 //! Work is parallel over frames and rows (rayon); memory is `O(frames x LR + HR)`.
@@ -135,7 +138,7 @@ pub mod system;
 mod window;
 
 pub use error::{Error, Result};
-pub use pipeline::{FrameDiagnostics, Pipeline, PipelineConfig, PipelineOutput, Registrar};
+pub use pipeline::{FrameDiagnostics, MotionComparison, Pipeline, PipelineConfig, PipelineOutput, Registrar};
 pub use reconstruct::{
     FrameInputs, FrameReport, FrameWeighting, Reconstruction, ReconstructionConfig, Solver, reconstruct,
     reconstruct_weighted, reconstruct_with,

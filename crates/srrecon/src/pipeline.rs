@@ -9,7 +9,7 @@
 //! [`PERIODIC_MAX_MOTION`]).
 
 use imaging::Image;
-use imaging::geometry::Transform;
+use imaging::geometry::{Model, Transform};
 use ndarray::ArrayView2;
 use rayon::prelude::*;
 
@@ -17,8 +17,10 @@ use crate::blind_psf::{BlindPsfConfig, BlurEstimate, estimate_blur};
 use crate::error::{Error, Result};
 use crate::frames::validate_frames;
 use crate::map::NoiseLevel;
-use crate::reconstruct::{FrameReport, Reconstruction, ReconstructionConfig, Solver, reconstruct_weighted};
-use crate::refine::{FrameRefinement, RefineConfig, refine_transforms};
+use crate::reconstruct::{
+    FrameReport, FrameWeighting, Reconstruction, ReconstructionConfig, Solver, reconstruct_weighted,
+};
+use crate::refine::{FrameRefinement, RefineConfig, prediction_misfit, refine_transforms};
 
 /// Anything that registers a moving frame to the reference: returns `H` with
 /// `x_mov = H x_ref` and its quality. Implemented for [`register::Config`]; implement it
@@ -41,6 +43,13 @@ pub trait Registrar: Sync {
     ) -> std::result::Result<(register::Registration, Option<String>), String> {
         self.register(reference, moving).map(|r| (r, None))
     }
+
+    /// The same registration restricted to translations, when this one fits a
+    /// richer model: the candidate [`RefineConfig::compare_translation`] weighs
+    /// against it on aliased bursts. Default `None` (no comparison).
+    fn translation_only(&self) -> Option<Box<dyn Registrar>> {
+        None
+    }
 }
 
 /// Largest motion, as a fraction of the texture's repeat length, that a burst frame
@@ -51,6 +60,19 @@ pub trait Registrar: Sync {
 pub const PERIODIC_MAX_MOTION: f64 = 0.25;
 
 impl Registrar for register::Config {
+    fn translation_only(&self) -> Option<Box<dyn Registrar>> {
+        (self.model != Model::Translation && self.method.supports(Model::Translation)).then(|| {
+            let mut t = self.clone();
+            t.model = Model::Translation;
+            // a start of a richer model is no translation
+            t.initial = t.initial.map(|h| {
+                let m = h.matrix();
+                Transform::translation(m[0][2], m[1][2])
+            });
+            Box::new(t) as Box<dyn Registrar>
+        })
+    }
+
     fn register(
         &self,
         reference: ArrayView2<'_, f32>,
@@ -179,6 +201,22 @@ pub struct PipelineOutput {
     pub reconstruction: Reconstruction,
     /// The blind PSF estimate, when [`PipelineConfig::blind_psf`] is set.
     pub psf_estimate: Option<BlurEstimate>,
+    /// The comparison of the registration with a translation-only one
+    /// ([`RefineConfig::compare_translation`]), when the pipeline made it.
+    pub motion_comparison: Option<MotionComparison>,
+}
+
+/// How the registration's transforms and translation-only ones explained an aliased
+/// burst ([`RefineConfig::compare_translation`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MotionComparison {
+    /// RMS over the frames of [`prediction_misfit`] (grey levels) with the
+    /// registration's transforms and their reconstruction.
+    pub misfit: f64,
+    /// The same with translation-only transforms and their reconstruction.
+    pub translation_misfit: f64,
+    /// Whether the translations were kept (the lower misfit).
+    pub kept_translation: bool,
 }
 
 /// Multi-frame super-resolution from a burst.
@@ -267,6 +305,7 @@ impl Pipeline {
             frames: diag,
             reconstruction: rec,
             psf_estimate,
+            motion_comparison: None,
         })
     }
 
@@ -283,6 +322,138 @@ impl Pipeline {
                 reason: "must be finite and >= 1",
             });
         }
+        let mut burst = self.register_burst(frames, registrar);
+        let (rc, psf_estimate) = self.reconstruction_config(frames)?;
+        let mut rec =
+            reconstruct_weighted(frames, &burst.transforms, cfg.reference, Some(&burst.prior), &rc)?;
+        let mut refinements: Vec<Option<FrameRefinement>> = vec![None; frames.len()];
+        if let Some(refine) = &cfg.refine_registration {
+            refine.validate()?;
+        }
+        let refine = match &cfg.refine_registration {
+            Some(r) if r.applies_to(&rc.operator.psf, rc.operator.scale)? => Some(r),
+            _ => None,
+        };
+        let mut motion_comparison = None;
+        if let Some(refine) = refine {
+            if refine.compare_translation
+                && let Some(simple) = registrar.translation_only()
+            {
+                let alt = self.register_burst(frames, simple.as_ref());
+                // both sets of transforms judged alike, by one solve each without the
+                // outlier passes: a wrong set makes every pixel an outlier, and those
+                // passes would cost many solves to say what the first one shows
+                let quick = ReconstructionConfig {
+                    weighting: FrameWeighting {
+                        enabled: false,
+                        ..rc.weighting
+                    },
+                    blur_field: None,
+                    ..rc
+                };
+                // the frames both registrations kept, each against its own reconstruction
+                let both: Vec<bool> = (0..frames.len())
+                    .map(|k| k != cfg.reference && burst.prior[k].0 > 0.0 && alt.prior[k].0 > 0.0)
+                    .collect();
+                let misfit = |b: &RegisteredBurst, done: Option<&Reconstruction>| -> Result<f64> {
+                    let solved;
+                    let r = match done {
+                        Some(r) => r,
+                        None => {
+                            solved = reconstruct_weighted(
+                                frames,
+                                &b.transforms,
+                                cfg.reference,
+                                Some(&b.prior),
+                                &quick,
+                            )?;
+                            &solved
+                        }
+                    };
+                    burst_misfit(frames, &b.transforms, cfg.reference, &both, r, &rc, refine.margin)
+                };
+                // a reconstruction that needed no further pass is the quick one already
+                let same = rec.passes == 1 && rc.blur_field.is_none();
+                let (given, translation) = (misfit(&burst, same.then_some(&rec))?, misfit(&alt, None)?);
+                let kept_translation = translation < given;
+                if kept_translation {
+                    rec =
+                        reconstruct_weighted(frames, &alt.transforms, cfg.reference, Some(&alt.prior), &rc)?;
+                    burst = alt;
+                }
+                motion_comparison = Some(MotionComparison {
+                    misfit: given,
+                    translation_misfit: translation,
+                    kept_translation,
+                });
+            }
+            for _ in 0..refine.rounds {
+                let on: Vec<bool> = rec
+                    .frames
+                    .iter()
+                    .enumerate()
+                    .map(|(k, f)| k != cfg.reference && !f.dropped)
+                    .collect();
+                let refined = refine_transforms(
+                    frames,
+                    &burst.transforms,
+                    cfg.reference,
+                    &on,
+                    rec.image.view(),
+                    &rc.operator,
+                    refine,
+                )?;
+                let moved = refined.iter().any(|r| r.accepted);
+                for (k, r) in refined.into_iter().enumerate() {
+                    if on[k] {
+                        burst.transforms[k] = r.transform;
+                        refinements[k] = Some(r);
+                    }
+                }
+                if !moved {
+                    break;
+                }
+                rec =
+                    reconstruct_weighted(frames, &burst.transforms, cfg.reference, Some(&burst.prior), &rc)?;
+            }
+        }
+        let diag = burst
+            .results
+            .into_iter()
+            .zip(burst.notes)
+            .zip(&burst.transforms)
+            .zip(&rec.frames)
+            .zip(refinements)
+            .map(|((((r, registration_note), t), rep), refinement)| {
+                let (registration, registration_error) = match r {
+                    None => (None, None),
+                    Some(Ok(reg)) => (Some(reg), None),
+                    Some(Err(e)) => (None, Some(e)),
+                };
+                FrameDiagnostics {
+                    transform: *t,
+                    registration,
+                    registration_error,
+                    registration_note,
+                    report: rep.clone(),
+                    refinement,
+                }
+            })
+            .collect();
+        Ok(PipelineOutput {
+            image: rec.image.clone(),
+            frames: diag,
+            reconstruction: rec,
+            psf_estimate,
+            motion_comparison,
+        })
+    }
+
+    /// Registers every non-reference frame with `registrar` (in parallel) and decides
+    /// each frame's prior weight: 0 for a failed, unconverged (with
+    /// `drop_unconverged`) or outlying registration.
+    fn register_burst(&self, frames: &[Image], registrar: &dyn Registrar) -> RegisteredBurst {
+        let cfg = &self.config;
         let reference = frames[cfg.reference].view();
         // (registration or why it failed, note); `None` for the reference
         let (results, notes): (
@@ -339,73 +510,44 @@ impl Pipeline {
                 }
             }
         }
-        let (rc, psf_estimate) = self.reconstruction_config(frames)?;
-        let mut rec = reconstruct_weighted(frames, &transforms, cfg.reference, Some(&prior), &rc)?;
-        let mut refinements: Vec<Option<FrameRefinement>> = vec![None; frames.len()];
-        if let Some(refine) = &cfg.refine_registration {
-            refine.validate()?;
+        RegisteredBurst {
+            results,
+            notes,
+            transforms,
+            prior,
         }
-        let refine = match &cfg.refine_registration {
-            Some(r) if r.applies_to(&rc.operator.psf, rc.operator.scale)? => Some(r),
-            _ => None,
-        };
-        if let Some(refine) = refine {
-            for _ in 0..refine.rounds {
-                let on: Vec<bool> = rec
-                    .frames
-                    .iter()
-                    .enumerate()
-                    .map(|(k, f)| k != cfg.reference && !f.dropped)
-                    .collect();
-                let refined = refine_transforms(
-                    frames,
-                    &transforms,
-                    cfg.reference,
-                    &on,
-                    rec.image.view(),
-                    &rc.operator,
-                    refine,
-                )?;
-                let moved = refined.iter().any(|r| r.accepted);
-                for (k, r) in refined.into_iter().enumerate() {
-                    if on[k] {
-                        transforms[k] = r.transform;
-                        refinements[k] = Some(r);
-                    }
-                }
-                if !moved {
-                    break;
-                }
-                rec = reconstruct_weighted(frames, &transforms, cfg.reference, Some(&prior), &rc)?;
-            }
-        }
-        let diag = results
-            .into_iter()
-            .zip(notes)
-            .zip(&transforms)
-            .zip(&rec.frames)
-            .zip(refinements)
-            .map(|((((r, registration_note), t), rep), refinement)| {
-                let (registration, registration_error) = match r {
-                    None => (None, None),
-                    Some(Ok(reg)) => (Some(reg), None),
-                    Some(Err(e)) => (None, Some(e)),
-                };
-                FrameDiagnostics {
-                    transform: *t,
-                    registration,
-                    registration_error,
-                    registration_note,
-                    report: rep.clone(),
-                    refinement,
-                }
-            })
-            .collect();
-        Ok(PipelineOutput {
-            image: rec.image.clone(),
-            frames: diag,
-            reconstruction: rec,
-            psf_estimate,
-        })
     }
+}
+
+/// RMS over the frames flagged in `on` of [`prediction_misfit`] against `rec`'s image.
+fn burst_misfit(
+    frames: &[Image],
+    transforms: &[Transform],
+    reference: usize,
+    on: &[bool],
+    rec: &Reconstruction,
+    rc: &ReconstructionConfig,
+    margin: usize,
+) -> Result<f64> {
+    let per_frame = prediction_misfit(
+        frames,
+        transforms,
+        reference,
+        on,
+        rec.image.view(),
+        &rc.operator,
+        margin,
+    )?;
+    let used: Vec<f64> = per_frame.into_iter().filter(|m| m.is_finite()).collect();
+    Ok((used.iter().map(|m| m * m).sum::<f64>() / used.len().max(1) as f64).sqrt())
+}
+
+/// One registration of a burst: per frame the registration (or why it failed; `None`
+/// for the reference), its note, the transform used and the prior weight with the
+/// reason for a zero.
+struct RegisteredBurst {
+    results: Vec<Option<std::result::Result<register::Registration, String>>>,
+    notes: Vec<Option<String>>,
+    transforms: Vec<Transform>,
+    prior: Vec<(f64, Option<String>)>,
 }

@@ -48,6 +48,35 @@
 //! each frame) and a reconstruction per round; `cargo bench -p srrecon --
 //! pipeline_phase_registration_recommended_blind_psf_refined` times the pipeline
 //! with it forced on.
+//!
+//! # Which motion model
+//!
+//! Aliasing biases a richer model's extra terms far more than a shift: the local bias
+//! varies over the frame (it follows the moiré), and a fitted stretch or shear turns
+//! that variation into corner errors, worst on strongly aliased, mostly flat frames (a
+//! lattice tower against the sky at x3), where a translation averages the bias out. The
+//! refinement cannot undo that: it is held to [`RefineConfig::max_motion`], and its
+//! reconstruction has partly absorbed the error. So with
+//! [`RefineConfig::compare_translation`], before refining, [`crate::Pipeline`] also
+//! registers the burst with translations only ([`crate::Registrar::translation_only`]),
+//! reconstructs with each set (one solve, without the outlier passes, which a wrong set
+//! would make long) and keeps whichever its reconstruction predicts the frames better
+//! with ([`prediction_misfit`], RMS over the frames both registrations kept): the true
+//! motion makes the frames consistent with one scene; a biased one does not. A real
+//! rotation leaves translations the worse fit and keeps the richer model. Measured with
+//! the photographs above (`psf_photos.py --register --policies auto`, and `--cli-args
+//! --keep-model` for the model as asked): geometric mean 0.724 -> 0.686 (true
+//! transforms 0.668), mean registration error of the unblurred bursts 0.094 -> 0.050 LR
+//! px (worst 0.491 -> 0.178; σ 0.5: 0.054 -> 0.034), 31 bursts more than 1 % better (up
+//! to 41 %: x2 `tower` unblurred 0.552 -> 0.325), none more than 1 % worse. With every
+//! frame also rotated by up to 1° (`--rotation 1`), where the affine model is right,
+//! every burst keeps its result (0.715 either way; true transforms 0.674). The
+//! comparison costs a translation registration and one or two solves, on aliased bursts
+//! only. When translations lose it is spent for nothing, and a wrong set is slow to
+//! solve: the forced-refinement bench (`cargo bench -p srrecon --
+//! pipeline_phase_registration_recommended_blind_psf_refined`) went from 0.58 to 1.77 s
+//! for 8 frames of 128 x 96 and from 8.1 to 28.6 s for 8 of 512 x 512 (blurred bursts
+//! with affine motion, rotations of up to 2°).
 
 use imaging::Image;
 use imaging::geometry::{Model, Transform};
@@ -101,6 +130,11 @@ pub struct RefineConfig {
     /// LR pixels, is refused (the start came from a registration that converged, so a
     /// large change means the fit went astray). Default 0.5.
     pub max_motion: f64,
+    /// Before refining, [`crate::Pipeline::run`] also registers the burst with
+    /// translations only (when the registration's model is richer) and keeps the
+    /// transforms whose reconstruction predicts the frames better
+    /// ([`prediction_misfit`]; module docs, "Which motion model"). Default true.
+    pub compare_translation: bool,
 }
 
 impl Default for RefineConfig {
@@ -113,8 +147,109 @@ impl Default for RefineConfig {
             margin: 2,
             huber: 1.345,
             max_motion: 0.5,
+            compare_translation: true,
         }
     }
+}
+
+/// The checks [`refine_transforms`] and [`prediction_misfit`] share: lengths, the
+/// reference, finite pixels and the HR grid of the estimate.
+fn check_inputs(
+    frames: &[Image],
+    transforms: &[Transform],
+    reference: usize,
+    flags: &[bool],
+    x: ArrayView2<'_, f32>,
+    operator: &OperatorConfig,
+) -> Result<()> {
+    if frames.is_empty() {
+        return Err(Error::NoFrames);
+    }
+    if transforms.len() != frames.len() || flags.len() != frames.len() {
+        return Err(Error::SizeMismatch {
+            what: "transforms or frame flags vs frames",
+            expected: (frames.len(), 1),
+            got: (transforms.len().min(flags.len()), 1),
+        });
+    }
+    let reference_frame = frames.get(reference).ok_or(Error::InvalidParameter {
+        name: "reference index",
+        value: reference as f64,
+        reason: "must be less than the number of frames",
+    })?;
+    let expected = crate::frames::hr_dim(reference_frame.dim(), operator.scale)?;
+    if x.dim() != expected {
+        return Err(Error::SizeMismatch {
+            what: "HR estimate vs the reference's HR grid",
+            expected,
+            got: x.dim(),
+        });
+    }
+    check_image(x, "HR estimate", 0)?;
+    for (k, f) in frames.iter().enumerate() {
+        check_image(f.view(), "frame", k)?;
+    }
+    Ok(())
+}
+
+/// Misfit of each frame against the frame the imaging model predicts from the HR
+/// estimate `x` under `transforms` (as [`refine_transforms`] predicts it, without
+/// gain fields): the RMS of `y_k - α s_k - β` over the frame pixels at least `margin`
+/// from the border whose sample falls on the HR grid, with `α`, `β` fitted by least
+/// squares per frame (global exposure differences are not misregistration). Plain,
+/// not robust, RMS: misregistration shows at the scene's edges, which a robust
+/// scale would ignore on a mostly flat scene. `NaN` where `on[k]` is false or no
+/// pixel qualifies. Errors as [`refine_transforms`].
+pub fn prediction_misfit(
+    frames: &[Image],
+    transforms: &[Transform],
+    reference: usize,
+    on: &[bool],
+    x: ArrayView2<'_, f32>,
+    operator: &OperatorConfig,
+    margin: usize,
+) -> Result<Vec<f64>> {
+    check_inputs(frames, transforms, reference, on, x, operator)?;
+    let pred = Prediction::new(x, operator)?;
+    frames
+        .par_iter()
+        .zip(transforms)
+        .zip(on)
+        .enumerate()
+        .map(|(k, ((f, t), &on))| {
+            if !on {
+                return Ok(f64::NAN);
+            }
+            let mut rows = Vec::with_capacity(f.len());
+            residuals(k, f.view(), &pred, t, (1.0, 0.0), margin, &mut rows)?;
+            Ok(affine_fit_rms(&rows))
+        })
+        .collect()
+}
+
+/// RMS of `y - α s - β` with `α`, `β` the least-squares fit of the rows' frame
+/// values `y = r + s` to their predictions `s` (`NaN` for no rows).
+fn affine_fit_rms(rows: &[Row]) -> f64 {
+    let n = rows.len() as f64;
+    if rows.is_empty() {
+        return f64::NAN;
+    }
+    let (mut ss, mut sy) = (0.0, 0.0);
+    for r in rows {
+        ss += r.3;
+        sy += r.2 + r.3;
+    }
+    let (ms, my) = (ss / n, sy / n);
+    let (mut vss, mut vsy, mut vyy) = (0.0, 0.0, 0.0);
+    for r in rows {
+        let (ds, dy) = (r.3 - ms, r.2 + r.3 - my);
+        vss += ds * ds;
+        vsy += ds * dy;
+        vyy += dy * dy;
+    }
+    // residual variance of the regression of y on s
+    let explained = if vss > 0.0 { vsy * vsy / vss } else { 0.0 };
+    ((vyy - explained).max(0.0) / n).sqrt()
 }
 
 impl RefineConfig {
@@ -415,33 +550,7 @@ pub fn refine_transforms(
     config: &RefineConfig,
 ) -> Result<Vec<FrameRefinement>> {
     config.validate()?;
-    if frames.is_empty() {
-        return Err(Error::NoFrames);
-    }
-    if transforms.len() != frames.len() || refine.len() != frames.len() {
-        return Err(Error::SizeMismatch {
-            what: "transforms or refine flags vs frames",
-            expected: (frames.len(), 1),
-            got: (transforms.len().min(refine.len()), 1),
-        });
-    }
-    let reference_frame = frames.get(reference).ok_or(Error::InvalidParameter {
-        name: "reference index",
-        value: reference as f64,
-        reason: "must be less than the number of frames",
-    })?;
-    let expected = crate::frames::hr_dim(reference_frame.dim(), operator.scale)?;
-    if x.dim() != expected {
-        return Err(Error::SizeMismatch {
-            what: "HR estimate vs the reference's HR grid",
-            expected,
-            got: x.dim(),
-        });
-    }
-    check_image(x, "HR estimate", 0)?;
-    for (k, f) in frames.iter().enumerate() {
-        check_image(f.view(), "frame", k)?;
-    }
+    check_inputs(frames, transforms, reference, refine, x, operator)?;
     let pred = Prediction::new(x, operator)?;
     frames
         .par_iter()

@@ -9,7 +9,7 @@ use imaging::metrics::{mean_shift_error, rmse};
 use imaging::scenes::{Scene, render};
 use srrecon::operator::OperatorConfig;
 use srrecon::psf::Psf;
-use srrecon::refine::{RefineConfig, refine_transforms};
+use srrecon::refine::{RefineConfig, prediction_misfit, refine_transforms};
 use srrecon::{Pipeline, PipelineConfig, ReconstructionConfig, Solver};
 
 /// A sharp (point-sampled, strongly aliased) burst at x2 of `scene`, from `imaging`'s
@@ -197,6 +197,29 @@ fn refinement_input_errors() {
     ] {
         assert!(refine_transforms(&frames, &truth, 0, &on, hr.view(), &op, &bad_cfg).is_err());
     }
+    // the misfit shares the checks, and is lower for the true motion than for a wrong one
+    let misfit =
+        |t: &[Transform], x: ndarray::ArrayView2<'_, f32>| prediction_misfit(&frames, t, 0, &on, x, &op, 2);
+    assert!(prediction_misfit(&[], &[], 0, &[], hr.view(), &op, 2).is_err());
+    assert!(misfit(&truth[..2], hr.view()).is_err());
+    assert!(misfit(&truth, small.view()).is_err());
+    assert!(misfit(&truth, bad.view()).is_err());
+    let off: Vec<Transform> = truth
+        .iter()
+        .map(|t| Transform::translation(0.3, 0.0).compose(t))
+        .collect();
+    let (right, wrong) = (
+        misfit(&truth, hr.view()).unwrap(),
+        misfit(&off, hr.view()).unwrap(),
+    );
+    assert!(
+        right[0].is_nan() && wrong[0].is_nan(),
+        "the reference is not measured"
+    );
+    assert!(
+        right[1] < 0.7 * wrong[1] && right[2] < 0.7 * wrong[2],
+        "{right:?} vs {wrong:?}"
+    );
 }
 
 #[test]
@@ -243,4 +266,178 @@ fn any_frame_can_be_the_reference_and_frames_may_differ_in_size() {
             .count()
             >= 3
     );
+}
+
+/// Answers each frame of a known burst with a fixed transform (found by the frame's
+/// pixel buffer), and offers fixed translations as its translation-only variant.
+struct Scripted {
+    frames: Vec<(usize, Transform)>,
+    translations: Option<Vec<(usize, Transform)>>,
+}
+
+impl Scripted {
+    fn new(frames: &[Image], given: &[Transform], translations: Option<&[Transform]>) -> Self {
+        let keyed = |t: &[Transform]| {
+            frames
+                .iter()
+                .map(|f| f.as_ptr() as usize)
+                .zip(t.iter().copied())
+                .collect()
+        };
+        Scripted {
+            frames: keyed(given),
+            translations: translations.map(keyed),
+        }
+    }
+}
+
+impl srrecon::Registrar for Scripted {
+    fn register(
+        &self,
+        _: ndarray::ArrayView2<'_, f32>,
+        moving: ndarray::ArrayView2<'_, f32>,
+    ) -> Result<register::Registration, String> {
+        let key = moving.as_ptr() as usize;
+        let (_, transform) = self
+            .frames
+            .iter()
+            .find(|(k, _)| *k == key)
+            .ok_or("unknown frame")?;
+        Ok(register::Registration {
+            transform: *transform,
+            iterations: 1,
+            converged: true,
+            residual: 1.0,
+            pixels_used: moving.len(),
+        })
+    }
+
+    fn translation_only(&self) -> Option<Box<dyn srrecon::Registrar>> {
+        self.translations.as_ref().map(|t| {
+            Box::new(Scripted {
+                frames: t.clone(),
+                translations: None,
+            }) as Box<dyn srrecon::Registrar>
+        })
+    }
+}
+
+/// A sharp burst at x2 moved by translations only, or by rotations of up to
+/// `rotation_deg` as well.
+fn moved_burst(rotation_deg: f64, seed: u64) -> (Vec<Image>, Vec<Transform>) {
+    let hr = render(Scene::Buildings, (160, 160), seed).unwrap();
+    let model = ForwardModel {
+        frames: 6,
+        scale: 2.0,
+        psf: Psf::None,
+        noise_sigma: 1.0,
+        transforms: TransformRanges {
+            model: if rotation_deg > 0.0 {
+                Model::Similarity
+            } else {
+                Model::Translation
+            },
+            max_rotation_deg: rotation_deg,
+            scale: (1.0, 1.0),
+            ..Default::default()
+        },
+        seed,
+        ..Default::default()
+    };
+    let sim = model.simulate(hr.view()).unwrap();
+    (sim.frames, sim.truth.iter().map(|t| t.transform).collect())
+}
+
+/// The comparison the pipeline made between `given` and `translations` on `frames`.
+fn compare(frames: &[Image], given: &[Transform], translations: &[Transform]) -> srrecon::MotionComparison {
+    let mut reconstruction = ReconstructionConfig::recommended();
+    reconstruction.operator.scale = 2.0;
+    reconstruction.operator.psf = Psf::Gaussian { sigma: 0.3 };
+    let pipeline = Pipeline::new(PipelineConfig {
+        reconstruction,
+        refine_registration: Some(RefineConfig::default()),
+        ..Default::default()
+    });
+    let out = pipeline
+        .run_with_registrar(frames, &Scripted::new(frames, given, Some(translations)))
+        .unwrap();
+    out.motion_comparison
+        .expect("an aliased burst with a richer model is compared")
+}
+
+/// Translation-only versions of `truth` (each frame's shift at the frame centre).
+fn shifts_at_centre(truth: &[Transform], dim: (usize, usize)) -> Vec<Transform> {
+    let (cx, cy) = ((dim.1 as f64 - 1.0) / 2.0, (dim.0 as f64 - 1.0) / 2.0);
+    truth
+        .iter()
+        .map(|t| {
+            let (x, y) = t.apply(cx, cy).unwrap();
+            Transform::translation(x - cx, y - cy)
+        })
+        .collect()
+}
+
+#[test]
+fn a_biased_richer_model_gives_way_to_translations() {
+    // what aliasing does to an affine registration of a sharp burst: a fitted
+    // stretch (here 1.5 %, about 0.6 LR px at the frame's edges) that is not there
+    let (frames, truth) = moved_burst(0.0, 21);
+    let dim = frames[0].dim();
+    let stretch = Transform::affine(1.015, 0.0, 0.0, 1.0, 0.0, 0.0).about_point(40.0, 40.0);
+    let biased: Vec<Transform> = truth
+        .iter()
+        .enumerate()
+        .map(|(k, t)| {
+            if k == 0 {
+                *t
+            } else {
+                stretch.compose(t).generalised_to(Model::Affine)
+            }
+        })
+        .collect();
+    let c = compare(&frames, &biased, &shifts_at_centre(&truth, dim));
+    assert!(c.kept_translation, "{c:?}");
+    assert!(c.translation_misfit < 0.95 * c.misfit, "{c:?}");
+}
+
+#[test]
+fn real_rotation_keeps_the_richer_model() {
+    // rotations of up to 1.5 degrees (about 1 LR px at the corners of 80 x 80 frames),
+    // registered exactly, against their shifts alone
+    let (frames, truth) = moved_burst(1.5, 22);
+    let dim = frames[0].dim();
+    let exact: Vec<Transform> = truth.iter().map(|t| t.generalised_to(Model::Affine)).collect();
+    let c = compare(&frames, &exact, &shifts_at_centre(&truth, dim));
+    assert!(!c.kept_translation, "{c:?}");
+    assert!(c.misfit < 0.9 * c.translation_misfit, "{c:?}");
+}
+
+#[test]
+fn no_comparison_without_a_richer_model_or_when_switched_off() {
+    let (frames, truth) = moved_burst(0.0, 23);
+    let mut reconstruction = ReconstructionConfig::recommended();
+    reconstruction.operator.scale = 2.0;
+    reconstruction.operator.psf = Psf::Gaussian { sigma: 0.3 };
+    let run = |refine: RefineConfig, translations: Option<&[Transform]>| {
+        Pipeline::new(PipelineConfig {
+            reconstruction,
+            refine_registration: Some(refine),
+            ..Default::default()
+        })
+        .run_with_registrar(&frames, &Scripted::new(&frames, &truth, translations))
+        .unwrap()
+        .motion_comparison
+    };
+    assert!(run(RefineConfig::default(), None).is_none());
+    let off = RefineConfig {
+        compare_translation: false,
+        ..RefineConfig::default()
+    };
+    assert!(run(off, Some(&truth)).is_none());
+    // register::Config offers the translation-only variant for richer models only
+    use srrecon::Registrar;
+    let affine = register::Config::new(register::Method::Phase, Model::Affine);
+    assert!(affine.translation_only().is_some());
+    let shift = register::Config::new(register::Method::Phase, Model::Translation);
+    assert!(shift.translation_only().is_none());
 }
