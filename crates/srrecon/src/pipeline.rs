@@ -339,53 +339,10 @@ impl Pipeline {
             if refine.compare_translation
                 && let Some(simple) = registrar.translation_only()
             {
-                let alt = self.register_burst(frames, simple.as_ref());
-                // both sets of transforms judged alike, by one solve each without the
-                // outlier passes: a wrong set makes every pixel an outlier, and those
-                // passes would cost many solves to say what the first one shows
-                let quick = ReconstructionConfig {
-                    weighting: FrameWeighting {
-                        enabled: false,
-                        ..rc.weighting
-                    },
-                    blur_field: None,
-                    ..rc
-                };
-                // the frames both registrations kept, each against its own reconstruction
-                let both: Vec<bool> = (0..frames.len())
-                    .map(|k| k != cfg.reference && burst.prior[k].0 > 0.0 && alt.prior[k].0 > 0.0)
-                    .collect();
-                let misfit = |b: &RegisteredBurst, done: Option<&Reconstruction>| -> Result<f64> {
-                    let solved;
-                    let r = match done {
-                        Some(r) => r,
-                        None => {
-                            solved = reconstruct_weighted(
-                                frames,
-                                &b.transforms,
-                                cfg.reference,
-                                Some(&b.prior),
-                                &quick,
-                            )?;
-                            &solved
-                        }
-                    };
-                    burst_misfit(frames, &b.transforms, cfg.reference, &both, r, &rc, refine.margin)
-                };
-                // a reconstruction that needed no further pass is the quick one already
-                let same = rec.passes == 1 && rc.blur_field.is_none();
-                let (given, translation) = (misfit(&burst, same.then_some(&rec))?, misfit(&alt, None)?);
-                let kept_translation = translation < given;
-                if kept_translation {
-                    rec =
-                        reconstruct_weighted(frames, &alt.transforms, cfg.reference, Some(&alt.prior), &rc)?;
-                    burst = alt;
-                }
-                motion_comparison = Some(MotionComparison {
-                    misfit: given,
-                    translation_misfit: translation,
-                    kept_translation,
-                });
+                let comparison;
+                (burst, rec, comparison) =
+                    self.weigh_translations(frames, burst, rec, simple.as_ref(), &rc, refine)?;
+                motion_comparison = Some(comparison);
             }
             for _ in 0..refine.rounds {
                 let on: Vec<bool> = rec
@@ -447,6 +404,61 @@ impl Pipeline {
             psf_estimate,
             motion_comparison,
         })
+    }
+
+    /// [`RefineConfig::compare_translation`]: registers the burst again with
+    /// `translations`, judges both sets of transforms by one solve each, and returns
+    /// the set kept with its full reconstruction (`rec` when the given set is kept).
+    fn weigh_translations(
+        &self,
+        frames: &[Image],
+        burst: RegisteredBurst,
+        rec: Reconstruction,
+        translations: &dyn Registrar,
+        rc: &ReconstructionConfig,
+        refine: &RefineConfig,
+    ) -> Result<(RegisteredBurst, Reconstruction, MotionComparison)> {
+        let reference = self.config.reference;
+        let alt = self.register_burst(frames, translations);
+        // both sets judged alike, by one solve each without the outlier passes: a
+        // wrong set makes every pixel an outlier, and those passes would cost many
+        // solves to say what the first one shows
+        let quick = ReconstructionConfig {
+            weighting: FrameWeighting {
+                enabled: false,
+                ..rc.weighting
+            },
+            blur_field: None,
+            ..*rc
+        };
+        let solve = |b: &RegisteredBurst, cfg: &ReconstructionConfig| {
+            reconstruct_weighted(frames, &b.transforms, reference, Some(&b.prior), cfg)
+        };
+        // the frames both registrations kept, each against its own reconstruction
+        let both: Vec<bool> = (0..frames.len())
+            .map(|k| k != reference && burst.prior[k].0 > 0.0 && alt.prior[k].0 > 0.0)
+            .collect();
+        let misfit = |b: &RegisteredBurst, r: &Reconstruction| {
+            burst_misfit(frames, &b.transforms, reference, &both, r, rc, refine.margin)
+        };
+        // a reconstruction that needed a single solve is the quick one already
+        let given = if rec.passes == 1 && rc.blur_field.is_none() {
+            misfit(&burst, &rec)?
+        } else {
+            misfit(&burst, &solve(&burst, &quick)?)?
+        };
+        let translation = misfit(&alt, &solve(&alt, &quick)?)?;
+        let comparison = MotionComparison {
+            misfit: given,
+            translation_misfit: translation,
+            kept_translation: translation < given,
+        };
+        if comparison.kept_translation {
+            let full = solve(&alt, rc)?;
+            Ok((alt, full, comparison))
+        } else {
+            Ok((burst, rec, comparison))
+        }
     }
 
     /// Registers every non-reference frame with `registrar` (in parallel) and decides

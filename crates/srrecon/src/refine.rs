@@ -74,8 +74,8 @@
 //! comparison costs a translation registration and one or two solves, on aliased bursts
 //! only. When translations lose it is spent for nothing, and a wrong set is slow to
 //! solve: the forced-refinement bench (`cargo bench -p srrecon --
-//! pipeline_phase_registration_recommended_blind_psf_refined`) went from 0.58 to 1.77 s
-//! for 8 frames of 128 x 96 and from 8.1 to 28.6 s for 8 of 512 x 512 (blurred bursts
+//! pipeline_phase_registration_recommended_blind_psf_refined`) went from 0.58 to 1.73 s
+//! for 8 frames of 128 x 96 and from 8.1 to 27.3 s for 8 of 512 x 512 (blurred bursts
 //! with affine motion, rotations of up to 2°).
 
 use imaging::Image;
