@@ -17,7 +17,9 @@ worse than bicubic.
 
 `--register` leaves the transforms to the CLI's registration (default phase) instead
 of passing the true ones, and reports the registration error (displacement at the
-frame centre, LR px, mean over frames 1..); `--policies` picks the `--psf` values (default
+frame centre, LR px, mean over frames 1..) and, on the aliased bursts where the CLI
+weighs its model against translations, the verdict and the ratio of the two
+registrations' residuals (JSON `motion_comparison`); `--policies` picks the `--psf` values (default
 0.2,0.5,0.7,1.0,1.5,auto); `--cli-args "ARGS"` passes further arguments to every
 `hqimage superres` run (e.g. `--cli-args --no-refine` to leave out the refinement of
 the registration against the reconstruction, `srrecon::refine`); `--rotation DEG`
@@ -178,6 +180,8 @@ def main():
     photos = [(os.path.basename(p), p, 1, (0, 0)) for p in argv] or default_photos()
     dropped = 0
     reg_errors = {}
+    # the CLI's motion comparison (aliased bursts): verdict -> residual ratios
+    verdicts = {}
     ratios = {p: [] for p in policies}
     with tempfile.TemporaryDirectory() as d:
         for scale, nframes in [(2.0, 6), (3.0, 10)]:
@@ -200,12 +204,21 @@ def main():
                                 e = registration_error(j, matrices, frames[0].shape)
                                 reg_errors.setdefault(psf[0] + " " + str(psf[1]), []).append(e)
                                 note += f" [registration error {e:.3f} px]"
+                                c = j.get("motion_comparison")
+                                if c:
+                                    v = ("translations kept" if c["kept_translation"]
+                                         else "model kept" if c["misfit"] is not None
+                                         else "translations ruled out by the residuals")
+                                    verdicts.setdefault(v, []).append(c["residual_ratio"])
+                                    note += f" [{v}, residual ratio {c['residual_ratio']:.3f}]"
                             row.append(f"{p} {r:.3f}{note}")
                         print(f"x{scale:g} {name} {psf[0]} {psf[1]:g} noise {noise:g}: " + "  ".join(row), flush=True)
     if register:
         print(f"frames dropped by the pipeline over all runs: {dropped}")
         for k, v in reg_errors.items():
             print(f"blur {k}: mean registration error {sum(v) / len(v):.3f} LR px, worst {max(v):.3f}")
+        for k, v in sorted(verdicts.items()):
+            print(f"motion comparison, {k}: {len(v)} bursts, residual ratio {min(v):.3f}-{max(v):.3f}")
     for p in policies:
         v = ratios[p]
         g = math.exp(sum(math.log(x) for x in v) / len(v))

@@ -31,7 +31,9 @@
 //! alias (the PSF at most 0.3 LR pixels), a registration with a model richer than
 //! translation is weighed against a translation-only one, and the transforms whose
 //! reconstruction predicts the frames better are kept (aliasing biases the richer
-//! model's extra terms; JSON `motion_comparison`: both misfits in grey levels and
+//! model's extra terms; JSON `motion_comparison`: the ratio of the two registrations'
+//! residuals, both misfits in grey levels and each reconstruction's solver iterations
+//! (null when the residual ratio alone ruled translations out) and
 //! `kept_translation`; `--keep-model` skips it); then the registered transforms are
 //! refined against the reconstruction — each frame re-registered to the frame the model
 //! predicts from the HR estimate, up to twice — unless `--no-refine` is given
@@ -449,8 +451,11 @@ pub fn run(args: &SuperresArgs) -> CliResult<()> {
             },
             "psf": psf,
             "motion_comparison": luma.motion_comparison.map(|c| serde_json::json!({
-                "misfit": c.misfit,
-                "translation_misfit": c.translation_misfit,
+                "residual_ratio": c.residual_ratio,
+                "misfit": c.misfits.map(|m| m.misfit),
+                "translation_misfit": c.misfits.map(|m| m.translation_misfit),
+                "iterations": c.misfits.map(|m| m.iterations),
+                "translation_iterations": c.misfits.map(|m| m.translation_iterations),
                 "kept_translation": c.kept_translation,
             })),
             "regularization": map,

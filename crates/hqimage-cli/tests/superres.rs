@@ -311,12 +311,20 @@ fn superres_weighs_the_model_against_translations_on_aliased_bursts() {
     };
     let v = run(&[]);
     let c = &v["motion_comparison"];
+    // shifts only: the registrations' residuals do not rule translations out
+    assert!(c["residual_ratio"].as_f64().unwrap() < 1.5, "{c}");
     let (given, shift) = (
         c["misfit"].as_f64().unwrap(),
         c["translation_misfit"].as_f64().unwrap(),
     );
     assert!(given.is_finite() && shift.is_finite(), "{c}");
     assert_eq!(c["kept_translation"].as_bool().unwrap(), shift < given, "{c}");
+    // the translations' solve had the registration's budget at most
+    let iterations = |key: &str| c[key].as_u64().unwrap();
+    assert!(
+        iterations("translation_iterations") <= iterations("iterations"),
+        "{c}"
+    );
     // the kept frames' transforms are translations exactly when translations won
     let linear_is_identity = v["frames"].as_array().unwrap().iter().all(|f| {
         let m = &f["matrix"];

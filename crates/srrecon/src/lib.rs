@@ -138,7 +138,9 @@ pub mod system;
 mod window;
 
 pub use error::{Error, Result};
-pub use pipeline::{FrameDiagnostics, MotionComparison, Pipeline, PipelineConfig, PipelineOutput, Registrar};
+pub use pipeline::{
+    FrameDiagnostics, Misfits, MotionComparison, Pipeline, PipelineConfig, PipelineOutput, Registrar,
+};
 pub use reconstruct::{
     FrameInputs, FrameReport, FrameWeighting, Reconstruction, ReconstructionConfig, Solver, reconstruct,
     reconstruct_weighted, reconstruct_with,

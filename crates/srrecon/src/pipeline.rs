@@ -210,13 +210,32 @@ pub struct PipelineOutput {
 /// burst ([`RefineConfig::compare_translation`]).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct MotionComparison {
+    /// Median over the frames both registrations kept of the translation-only
+    /// registration's residual over the registration's own
+    /// ([`register::Registration::residual`]); NaN when no frame has both residuals
+    /// finite and positive.
+    pub residual_ratio: f64,
+    /// The reconstructions' verdict; `None` when `residual_ratio` exceeded
+    /// [`RefineConfig::max_residual_ratio`], which rules translations out without one.
+    pub misfits: Option<Misfits>,
+    /// Whether the translations were kept (the lower misfit).
+    pub kept_translation: bool,
+}
+
+/// How well each set of transforms' reconstruction predicts the frames
+/// ([`MotionComparison::misfits`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Misfits {
     /// RMS over the frames of [`prediction_misfit`] (grey levels) with the
     /// registration's transforms and their reconstruction.
     pub misfit: f64,
     /// The same with translation-only transforms and their reconstruction.
     pub translation_misfit: f64,
-    /// Whether the translations were kept (the lower misfit).
-    pub kept_translation: bool,
+    /// Solver iterations of the registration's reconstruction.
+    pub iterations: usize,
+    /// Solver iterations of the translations' reconstruction (at most
+    /// [`RefineConfig::comparison_budget`] times `iterations`, for the MAP solver).
+    pub translation_iterations: usize,
 }
 
 /// Multi-frame super-resolution from a burst.
@@ -407,8 +426,11 @@ impl Pipeline {
     }
 
     /// [`RefineConfig::compare_translation`]: registers the burst again with
-    /// `translations`, judges both sets of transforms by one solve each, and returns
-    /// the set kept with its full reconstruction (`rec` when the given set is kept).
+    /// `translations`; unless their residuals rule them out
+    /// ([`RefineConfig::max_residual_ratio`]), judges both sets of transforms by one
+    /// solve each (the translations' within [`RefineConfig::comparison_budget`]), and
+    /// returns the set kept with its full reconstruction (`rec` when the given set is
+    /// kept).
     fn weigh_translations(
         &self,
         frames: &[Image],
@@ -420,6 +442,20 @@ impl Pipeline {
     ) -> Result<(RegisteredBurst, Reconstruction, MotionComparison)> {
         let reference = self.config.reference;
         let alt = self.register_burst(frames, translations);
+        // the frames both registrations kept, each against its own reconstruction
+        let both: Vec<bool> = (0..frames.len())
+            .map(|k| k != reference && burst.prior[k].0 > 0.0 && alt.prior[k].0 > 0.0)
+            .collect();
+        let residual_ratio = median_residual_ratio(&alt, &burst, &both);
+        // the local shifts themselves say the motion is no shift (NaN: no evidence)
+        if residual_ratio > refine.max_residual_ratio {
+            let comparison = MotionComparison {
+                residual_ratio,
+                misfits: None,
+                kept_translation: false,
+            };
+            return Ok((burst, rec, comparison));
+        }
         // both sets judged alike, by one solve each without the outlier passes: a
         // wrong set makes every pixel an outlier, and those passes would cost many
         // solves to say what the first one shows
@@ -434,23 +470,34 @@ impl Pipeline {
         let solve = |b: &RegisteredBurst, cfg: &ReconstructionConfig| {
             reconstruct_weighted(frames, &b.transforms, reference, Some(&b.prior), cfg)
         };
-        // the frames both registrations kept, each against its own reconstruction
-        let both: Vec<bool> = (0..frames.len())
-            .map(|k| k != reference && burst.prior[k].0 > 0.0 && alt.prior[k].0 > 0.0)
-            .collect();
         let misfit = |b: &RegisteredBurst, r: &Reconstruction| {
             burst_misfit(frames, &b.transforms, reference, &both, r, rc, refine.margin)
         };
         // a reconstruction that needed a single solve is the quick one already
-        let given = if rec.passes == 1 && rc.blur_field.is_none() {
-            misfit(&burst, &rec)?
+        let (given, iterations) = if rec.passes == 1 && rc.blur_field.is_none() {
+            (misfit(&burst, &rec)?, rec.solve.iterations)
         } else {
-            misfit(&burst, &solve(&burst, &quick)?)?
+            let r = solve(&burst, &quick)?;
+            (misfit(&burst, &r)?, r.solve.iterations)
         };
-        let translation = misfit(&alt, &solve(&alt, &quick)?)?;
+        // translations get the work the registration's own set needed: a wrong set
+        // converges slowly, and its misfit is far above by then
+        let budget = ReconstructionConfig {
+            solver: quick
+                .solver
+                .with_iteration_cap(refine.comparison_budget * iterations as f64),
+            ..quick
+        };
+        let alt_rec = solve(&alt, &budget)?;
+        let translation = misfit(&alt, &alt_rec)?;
         let comparison = MotionComparison {
-            misfit: given,
-            translation_misfit: translation,
+            residual_ratio,
+            misfits: Some(Misfits {
+                misfit: given,
+                translation_misfit: translation,
+                iterations,
+                translation_iterations: alt_rec.solve.iterations,
+            }),
             kept_translation: translation < given,
         };
         if comparison.kept_translation {
@@ -552,6 +599,28 @@ fn burst_misfit(
     )?;
     let used: Vec<f64> = per_frame.into_iter().filter(|m| m.is_finite()).collect();
     Ok((used.iter().map(|m| m * m).sum::<f64>() / used.len().max(1) as f64).sqrt())
+}
+
+/// Median over the frames flagged in `on` of `alt`'s registration residual over
+/// `given`'s (frames with both finite and positive); NaN when there is none.
+fn median_residual_ratio(alt: &RegisteredBurst, given: &RegisteredBurst, on: &[bool]) -> f64 {
+    let mut ratios: Vec<f64> = alt
+        .results
+        .iter()
+        .zip(&given.results)
+        .zip(on)
+        .filter_map(|((a, g), &on)| match (a, g) {
+            (Some(Ok(a)), Some(Ok(g))) if on => Some(a.residual / g.residual),
+            _ => None,
+        })
+        .filter(|r| r.is_finite() && *r > 0.0)
+        .collect();
+    ratios.sort_by(f64::total_cmp);
+    match ratios.len() {
+        0 => f64::NAN,
+        n if n % 2 == 1 => ratios[n / 2],
+        n => 0.5 * (ratios[n / 2 - 1] + ratios[n / 2]),
+    }
 }
 
 /// One registration of a burst: per frame the registration (or why it failed; `None`

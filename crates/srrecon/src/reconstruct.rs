@@ -66,6 +66,23 @@ impl Solver {
     pub fn recommended() -> Self {
         Solver::Map(MapConfig::default())
     }
+
+    /// This solver with [`MapConfig::iterations`] lowered to `cap` (rounded up, at
+    /// least 1) if it is larger. Only the MAP solver stops on convergence; the others
+    /// run their fixed count, so they are returned unchanged.
+    pub fn with_iteration_cap(self, cap: f64) -> Self {
+        match self {
+            Solver::Map(m) => {
+                // `as` saturates: a NaN or negative cap gives 0, raised to 1
+                let cap = (cap.ceil() as usize).max(1);
+                Solver::Map(MapConfig {
+                    iterations: m.iterations.min(cap),
+                    ..m
+                })
+            }
+            other => other,
+        }
+    }
 }
 
 /// How frames the model does not explain are treated. Frame residuals are the RMS of

@@ -70,13 +70,27 @@
 //! px (worst 0.491 -> 0.178; σ 0.5: 0.054 -> 0.034), 31 bursts more than 1 % better (up
 //! to 41 %: x2 `tower` unblurred 0.552 -> 0.325), none more than 1 % worse. With every
 //! frame also rotated by up to 1° (`--rotation 1`), where the affine model is right,
-//! every burst keeps its result (0.715 either way; true transforms 0.674). The
-//! comparison costs a translation registration and one or two solves, on aliased bursts
-//! only. When translations lose it is spent for nothing, and a wrong set is slow to
-//! solve: the forced-refinement bench (`cargo bench -p srrecon --
-//! pipeline_phase_registration_recommended_blind_psf_refined`) went from 0.58 to 1.73 s
-//! for 8 frames of 128 x 96 and from 8.1 to 27.3 s for 8 of 512 x 512 (blurred bursts
-//! with affine motion, rotations of up to 2°).
+//! every burst keeps its result (0.715 either way; true transforms 0.674).
+//!
+//! The comparison costs a translation registration and, on aliased bursts only, up to
+//! two solves. Two things keep that down without changing a verdict. The
+//! registrations' own residuals ([`register::Registration::residual`]) show a real
+//! rotation already: when the translations' is more than
+//! [`RefineConfig::max_residual_ratio`] (1.5) times the richer model's (median over
+//! the frames), the local shifts are no shift and nothing is reconstructed. And the
+//! translations' solve gets at most the iterations the registration's own needed
+//! ([`RefineConfig::comparison_budget`]): a wrong set converges slowly, a right one
+//! about as fast. On the photographs (the study prints the verdicts and ratios) the 59
+//! shift-only bursts where translations won had ratios of 1.000–1.163; with rotations
+//! up to 1°, 44 of 71 compared bursts were ruled out by the residuals (1.508–6.399)
+//! and the other 27 kept the model after reconstructing (1.062–1.492); every burst's
+//! result is the same as with neither shortcut, in both studies. The forced-refinement
+//! bench (`cargo bench -p srrecon --
+//! pipeline_phase_registration_recommended_blind_psf_refined`: blurred bursts with
+//! affine motion, rotations of up to 2°, refinement forced on; medians on 2 cores)
+//! takes 1.07 s for 8 frames of 128 x 96 and 13.4 s for 8 of 512 x 512, against 1.73
+//! and 27.3 s with the full comparison (commit 9541ef0) and 0.58 and 8.1 s before
+//! there was one.
 
 use imaging::Image;
 use imaging::geometry::{Model, Transform};
@@ -135,6 +149,19 @@ pub struct RefineConfig {
     /// transforms whose reconstruction predicts the frames better
     /// ([`prediction_misfit`]; module docs, "Which motion model"). Default true.
     pub compare_translation: bool,
+    /// In that comparison the translations' MAP solve runs at most this many times the
+    /// iterations the registration's own solve needed (> 0). A wrong set converges
+    /// slowly and is already far behind by then; the right one needs about as many as
+    /// the registration's (module docs, "Which motion model"). Infinity: no cap.
+    /// Default 1.
+    pub comparison_budget: f64,
+    /// Translations whose registration residual is more than this multiple of the
+    /// registration's own (median over the frames) are ruled out without
+    /// reconstructing (>= 1; infinity: always reconstruct): the local motion itself is
+    /// then no shift. Aliasing raised the ratio to at most 1.16 on the photographs
+    /// where translations won (module docs, "Which motion model"; measured with the
+    /// local-phase registration, the CLI's default). Default 1.5.
+    pub max_residual_ratio: f64,
 }
 
 impl Default for RefineConfig {
@@ -148,6 +175,8 @@ impl Default for RefineConfig {
             huber: 1.345,
             max_motion: 0.5,
             compare_translation: true,
+            comparison_budget: 1.0,
+            max_residual_ratio: 1.5,
         }
     }
 }
@@ -273,6 +302,17 @@ impl RefineConfig {
         }
         if !(self.max_motion.is_finite() && self.max_motion > 0.0) {
             return bad("refine.max_motion", self.max_motion, "must be finite and > 0");
+        }
+        // infinity is allowed: no cap
+        if self.comparison_budget.is_nan() || self.comparison_budget <= 0.0 {
+            return bad("refine.comparison_budget", self.comparison_budget, "must be > 0");
+        }
+        if self.max_residual_ratio.is_nan() || self.max_residual_ratio < 1.0 {
+            return bad(
+                "refine.max_residual_ratio",
+                self.max_residual_ratio,
+                "must be >= 1",
+            );
         }
         Ok(())
     }

@@ -194,6 +194,22 @@ fn refinement_input_errors() {
             max_psf_sigma: f64::NAN,
             ..cfg
         },
+        RefineConfig {
+            comparison_budget: 0.0,
+            ..cfg
+        },
+        RefineConfig {
+            comparison_budget: f64::NAN,
+            ..cfg
+        },
+        RefineConfig {
+            max_residual_ratio: 0.9,
+            ..cfg
+        },
+        RefineConfig {
+            max_residual_ratio: f64::NAN,
+            ..cfg
+        },
     ] {
         assert!(refine_transforms(&frames, &truth, 0, &on, hr.view(), &op, &bad_cfg).is_err());
     }
@@ -273,6 +289,10 @@ fn any_frame_can_be_the_reference_and_frames_may_differ_in_size() {
 struct Scripted {
     frames: Vec<(usize, Transform)>,
     translations: Option<Vec<(usize, Transform)>>,
+    /// The residual every registration reports.
+    residual: f64,
+    /// The residual the translation-only registrations report.
+    translation_residual: f64,
 }
 
 impl Scripted {
@@ -287,6 +307,8 @@ impl Scripted {
         Scripted {
             frames: keyed(given),
             translations: translations.map(keyed),
+            residual: 1.0,
+            translation_residual: 1.0,
         }
     }
 }
@@ -307,7 +329,7 @@ impl srrecon::Registrar for Scripted {
             transform: *transform,
             iterations: 1,
             converged: true,
-            residual: 1.0,
+            residual: self.residual,
             pixels_used: moving.len(),
         })
     }
@@ -317,6 +339,8 @@ impl srrecon::Registrar for Scripted {
             Box::new(Scripted {
                 frames: t.clone(),
                 translations: None,
+                residual: self.translation_residual,
+                translation_residual: self.translation_residual,
             }) as Box<dyn srrecon::Registrar>
         })
     }
@@ -350,17 +374,29 @@ fn moved_burst(rotation_deg: f64, seed: u64) -> (Vec<Image>, Vec<Transform>) {
 
 /// The comparison the pipeline made between `given` and `translations` on `frames`.
 fn compare(frames: &[Image], given: &[Transform], translations: &[Transform]) -> srrecon::MotionComparison {
+    compare_with(
+        frames,
+        &Scripted::new(frames, given, Some(translations)),
+        RefineConfig::default(),
+    )
+}
+
+/// The comparison the pipeline made on `frames` registered by `registrar`, with the
+/// refinement's parameters given.
+fn compare_with(
+    frames: &[Image],
+    registrar: &dyn srrecon::Registrar,
+    refine: RefineConfig,
+) -> srrecon::MotionComparison {
     let mut reconstruction = ReconstructionConfig::recommended();
     reconstruction.operator.scale = 2.0;
     reconstruction.operator.psf = Psf::Gaussian { sigma: 0.3 };
     let pipeline = Pipeline::new(PipelineConfig {
         reconstruction,
-        refine_registration: Some(RefineConfig::default()),
+        refine_registration: Some(refine),
         ..Default::default()
     });
-    let out = pipeline
-        .run_with_registrar(frames, &Scripted::new(frames, given, Some(translations)))
-        .unwrap();
+    let out = pipeline.run_with_registrar(frames, registrar).unwrap();
     out.motion_comparison
         .expect("an aliased burst with a richer model is compared")
 }
@@ -397,7 +433,8 @@ fn a_biased_richer_model_gives_way_to_translations() {
         .collect();
     let c = compare(&frames, &biased, &shifts_at_centre(&truth, dim));
     assert!(c.kept_translation, "{c:?}");
-    assert!(c.translation_misfit < 0.95 * c.misfit, "{c:?}");
+    let m = c.misfits.expect("equal residuals rule nothing out");
+    assert!(m.translation_misfit < 0.95 * m.misfit, "{c:?}");
 }
 
 #[test]
@@ -409,7 +446,85 @@ fn real_rotation_keeps_the_richer_model() {
     let exact: Vec<Transform> = truth.iter().map(|t| t.generalised_to(Model::Affine)).collect();
     let c = compare(&frames, &exact, &shifts_at_centre(&truth, dim));
     assert!(!c.kept_translation, "{c:?}");
-    assert!(c.misfit < 0.9 * c.translation_misfit, "{c:?}");
+    let m = c.misfits.expect("equal residuals rule nothing out");
+    assert!(m.misfit < 0.9 * m.translation_misfit, "{c:?}");
+    // the wrong set got no more work than the right one needed
+    assert!(m.translation_iterations <= m.iterations, "{c:?}");
+}
+
+#[test]
+fn the_translation_candidate_is_solved_within_its_budget() {
+    let (frames, truth) = moved_burst(1.5, 22);
+    let dim = frames[0].dim();
+    let exact: Vec<Transform> = truth.iter().map(|t| t.generalised_to(Model::Affine)).collect();
+    let registrar = Scripted::new(&frames, &exact, Some(&shifts_at_centre(&truth, dim)));
+    let with_budget = |comparison_budget| {
+        let refine = RefineConfig {
+            comparison_budget,
+            ..RefineConfig::default()
+        };
+        let c = compare_with(&frames, &registrar, refine);
+        assert!(!c.kept_translation, "the wrong set loses either way: {c:?}");
+        c.misfits.expect("equal residuals rule nothing out")
+    };
+    let (free, half) = (with_budget(f64::INFINITY), with_budget(0.5));
+    // the registration's own solve is the same; the translations' is cut to half of it
+    assert_eq!(free.iterations, half.iterations);
+    assert!(
+        half.translation_iterations <= half.iterations.div_ceil(2),
+        "{half:?}"
+    );
+    assert!(
+        half.translation_iterations < free.translation_iterations,
+        "{free:?} {half:?}"
+    );
+}
+
+#[test]
+fn translations_the_local_shifts_rule_out_are_not_reconstructed() {
+    let (frames, truth) = moved_burst(1.5, 22);
+    let dim = frames[0].dim();
+    let exact: Vec<Transform> = truth.iter().map(|t| t.generalised_to(Model::Affine)).collect();
+    let mut registrar = Scripted::new(&frames, &exact, Some(&shifts_at_centre(&truth, dim)));
+    registrar.translation_residual = 3.0;
+    let c = compare_with(&frames, &registrar, RefineConfig::default());
+    assert_eq!(c.residual_ratio, 3.0);
+    assert!(c.misfits.is_none() && !c.kept_translation, "{c:?}");
+    // with the screen off the reconstructions decide, the same way
+    let always = RefineConfig {
+        max_residual_ratio: f64::INFINITY,
+        ..RefineConfig::default()
+    };
+    let c = compare_with(&frames, &registrar, always);
+    assert!(c.misfits.is_some() && !c.kept_translation, "{c:?}");
+    // the phase registration's own residuals tell a rotated burst from a shifted one
+    let registration = register::Config::new(register::Method::Phase, Model::Affine);
+    for (rotation, rules_out) in [(1.5, true), (0.0, false)] {
+        let (frames, _) = moved_burst(rotation, 22);
+        let c = compare_with(&frames, &registration, RefineConfig::default());
+        assert_eq!(c.misfits.is_none(), rules_out, "rotation {rotation}: {c:?}");
+    }
+}
+
+#[test]
+fn an_iteration_cap_lowers_only_the_map_solvers_limit() {
+    use srrecon::Solver;
+    use srrecon::map::MapConfig;
+    let map = |s: Solver| match s {
+        Solver::Map(m) => m.iterations,
+        _ => usize::MAX,
+    };
+    let base = Solver::Map(MapConfig::default());
+    assert_eq!(map(base.with_iteration_cap(10.2)), 11);
+    assert_eq!(map(base.with_iteration_cap(1e9)), MapConfig::default().iterations);
+    assert_eq!(
+        map(base.with_iteration_cap(f64::INFINITY)),
+        MapConfig::default().iterations
+    );
+    assert_eq!(map(base.with_iteration_cap(f64::NAN)), 1);
+    assert_eq!(map(base.with_iteration_cap(-3.0)), 1);
+    let robust = Solver::default();
+    assert_eq!(robust.with_iteration_cap(1.0), robust);
 }
 
 #[test]
