@@ -165,6 +165,22 @@ impl Terms {
     }
 }
 
+/// `<∇J, P ∇J>` at `x`: what [`minimise`] measures convergence by, and from a cold
+/// start at `x` the reference its tolerance is relative to.
+pub(crate) fn gradient_measure(
+    system: &System<'_>,
+    x: &Image,
+    terms: &Terms,
+    precondition: Option<&Preconditioner>,
+) -> f64 {
+    let e = system.residuals(x.view());
+    let (_, g) = terms.value_gradient(system, &e, x);
+    match precondition {
+        Some(p) => dot(&g, &p.apply(&g)),
+        None => dot(&g, &g),
+    }
+}
+
 /// Minimises `J` from `x` (consumed), optionally preconditioned by `precondition`
 /// (directions `-P ∇J`, Polak–Ribière+ with the `P`-inner product, convergence
 /// measured by `<∇J, P ∇J>`). Returns the estimate, its residuals `H x - y`, the

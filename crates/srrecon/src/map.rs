@@ -131,7 +131,7 @@
 use imaging::Image;
 use ndarray::{ArrayView2, Zip};
 
-use crate::descent::{Descent, Penalty, StepRule, Terms, minimise};
+use crate::descent::{Descent, Penalty, StepRule, Terms, gradient_measure, minimise};
 use crate::error::{Error, Result};
 use crate::least_squares::{SolveReport, check_x0};
 use crate::noise::{NoiseConfig, estimate_noise};
@@ -554,8 +554,27 @@ fn scene_weights(
 /// Minimises the MAP objective (module docs) from `x0`; the report's `map` field
 /// carries the chosen parameters.
 pub fn map(system: &System<'_>, x0: ArrayView2<'_, f32>, config: &MapConfig) -> Result<(Image, SolveReport)> {
+    map_from(system, x0, None, config)
+}
+
+/// [`map`] with the descent started from `start` instead of `x0` (an estimate on the
+/// HR grid close to the solution, e.g. the reconstruction before the transforms were
+/// refined). The objective is the same — its noise level, prior scales and weights
+/// come from `x0` as before — and so is the stopping rule: the tolerance stays
+/// relative to the gradient at `x0`, so a start closer to the solution ends sooner
+/// instead of demanding a smaller gradient. Cross-validation, when configured, runs
+/// from `x0` as in [`map`]; only the final solve starts from `start`.
+pub fn map_from(
+    system: &System<'_>,
+    x0: ArrayView2<'_, f32>,
+    start: Option<ArrayView2<'_, f32>>,
+    config: &MapConfig,
+) -> Result<(Image, SolveReport)> {
     config.check()?;
     check_x0(system, x0)?;
+    if let Some(s) = start {
+        check_x0(system, s)?;
+    }
     let used = used_frames(system);
     let sigma = noise_level(&used, &config.noise)?.max(config.min_sigma);
     let (weights, share) = scene_weights(config, x0, &used, system.operator.scale(), sigma)?;
@@ -566,7 +585,8 @@ pub fn map(system: &System<'_>, x0: ArrayView2<'_, f32>, config: &MapConfig) -> 
         }
         (w, _) => (w, None),
     };
-    let (x, mut report, _) = solve(system, x0, Start::Cold, sigma, weights, config)?;
+    let start = start.map_or(Start::Cold, |s| Start::Estimate(s.to_owned()));
+    let (x, mut report, _) = solve(system, x0, start, sigma, weights, config)?;
     if let Some(m) = report.map.as_mut() {
         m.cross_validation = cv;
         m.gaussian_share = share;
@@ -580,6 +600,9 @@ enum Start {
     Cold,
     /// From an estimate, the tolerance relative to a cold start's `<∇J, P ∇J>`.
     Warm(Image, f64),
+    /// From an estimate, the tolerance relative to `<∇J, P ∇J>` at the pilot (what a
+    /// cold start of this system would be relative to).
+    Estimate(Image),
 }
 
 /// One MAP solve, with the prior scales, the preconditioner's curvature and `λ`, `μ`
@@ -663,6 +686,16 @@ fn solve(
                 ..how
             },
         ),
+        Start::Estimate(x) => {
+            let reference = gradient_measure(system, &pilot.to_owned(), &terms, precondition.as_ref());
+            (
+                x,
+                Descent {
+                    reference: Some(reference),
+                    ..how
+                },
+            )
+        }
     };
     let (x, _, mut report, reference) = minimise(system, start, &terms, &how, precondition.as_ref());
     report.map = Some(MapReport {

@@ -18,7 +18,8 @@ use crate::error::{Error, Result};
 use crate::frames::validate_frames;
 use crate::map::NoiseLevel;
 use crate::reconstruct::{
-    FrameReport, FrameWeighting, Reconstruction, ReconstructionConfig, Solver, reconstruct_weighted,
+    FrameInputs, FrameReport, FrameWeighting, Reconstruction, ReconstructionConfig, Solver,
+    reconstruct_weighted, reconstruct_with,
 };
 use crate::refine::{FrameRefinement, RefineConfig, prediction_misfit, refine_transforms};
 
@@ -389,8 +390,13 @@ impl Pipeline {
                 if !moved {
                     break;
                 }
-                rec =
-                    reconstruct_weighted(frames, &burst.transforms, cfg.reference, Some(&burst.prior), &rc)?;
+                // the frames moved a fraction of a pixel: start from where they were
+                let inputs = FrameInputs {
+                    prior: Some(&burst.prior),
+                    start: Some(rec.image.view()),
+                    ..Default::default()
+                };
+                rec = reconstruct_with(frames, &burst.transforms, cfg.reference, &inputs, &rc)?;
             }
         }
         let diag = burst
@@ -501,7 +507,13 @@ impl Pipeline {
             kept_translation: translation < given,
         };
         if comparison.kept_translation {
-            let full = solve(&alt, rc)?;
+            // the full reconstruction of these transforms, from their quick one
+            let inputs = FrameInputs {
+                prior: Some(&alt.prior),
+                start: Some(alt_rec.image.view()),
+                ..Default::default()
+            };
+            let full = reconstruct_with(frames, &alt.transforms, reference, &inputs, rc)?;
             Ok((alt, full, comparison))
         } else {
             Ok((burst, rec, comparison))

@@ -32,7 +32,7 @@ use crate::frames::hr_dim;
 use crate::frames::validate_frames;
 use crate::illumination::{IlluminationConfig, estimate_gain};
 use crate::least_squares::{LeastSquaresConfig, SolveReport, least_squares};
-use crate::map::{CrossValidation, CrossValidationReport, MapConfig, map};
+use crate::map::{CrossValidation, CrossValidationReport, MapConfig, map_from};
 use crate::operator::{Operator, OperatorConfig};
 use crate::robust::{RobustConfig, robust};
 use crate::system::System;
@@ -243,6 +243,12 @@ pub struct FrameInputs<'a> {
     /// reference's HR grid, one optional field per frame. A known blur field removes
     /// the model error of a single PSF.
     pub blur_sigma: Option<&'a [Option<Image>]>,
+    /// An estimate on the HR grid to start the MAP solver's first pass from (e.g. the
+    /// reconstruction before the transforms were refined): the objective and the
+    /// stopping rule stay those of a cold start ([`crate::map::map_from`]), so a start
+    /// close to the solution ends sooner. The other solvers start from the bicubic
+    /// pilot regardless (their iteration count is part of their regularisation).
+    pub start: Option<ArrayView2<'a, f32>>,
 }
 
 /// [`reconstruct`] with optional per-frame inputs ([`FrameInputs`]).
@@ -374,6 +380,16 @@ pub fn reconstruct_with(
         let views: Vec<_> = fields.iter().map(|f| f.as_ref().map(|f| f.view())).collect();
         op.set_blur_fields(&views)?;
     }
+    if let Some(start) = inputs.start {
+        if start.dim() != op.hr_dim() {
+            return Err(Error::SizeMismatch {
+                what: "start estimate vs HR grid",
+                expected: op.hr_dim(),
+                got: start.dim(),
+            });
+        }
+        crate::frames::check_image(start, "start estimate", 0)?;
+    }
 
     let mut supports: Vec<Array2<f32>> = (0..frames.len())
         .map(|k| op.support(k).unwrap_or_else(|| Array2::zeros(dims[k])))
@@ -413,7 +429,8 @@ pub fn reconstruct_with(
     let solve = |op: &Operator,
                  supports: &[Array2<f32>],
                  reports: &[FrameReport],
-                 solver: &Solver|
+                 solver: &Solver,
+                 start: Option<ArrayView2<'_, f32>>|
      -> Result<(Image, SolveReport)> {
         if reports.iter().all(|r| r.weight == 0.0) {
             return Err(Error::NoUsableFrames(
@@ -425,13 +442,13 @@ pub fn reconstruct_with(
         match solver {
             Solver::LeastSquares(c) => least_squares(&system, x0.view(), c),
             Solver::Robust(c) => robust(&system, x0.view(), c),
-            Solver::Map(c) => map(&system, x0.view(), c),
+            Solver::Map(c) => map_from(&system, x0.view(), start, c),
         }
     };
     let windowed =
         windowed_cross_validation(frames, transforms, reference, x0.view(), inputs, config, &reports)?;
     let first = windowed.as_ref().map_or(config.solver, |(s, _)| *s);
-    let (mut x, mut report) = solve(&op, &supports, &reports, &first)?;
+    let (mut x, mut report) = solve(&op, &supports, &reports, &first, inputs.start)?;
     let mut passes = 1;
     // Later passes keep a cross-validated c_λ: blur fields are fitted to every frame
     // and re-weighting follows the residuals of all of them, so a held-out frame would
@@ -450,7 +467,7 @@ pub fn reconstruct_with(
     };
     let solve_again =
         |op: &Operator, supports: &[Array2<f32>], reports: &[FrameReport]| -> Result<(Image, SolveReport)> {
-            let (x, mut report) = solve(op, supports, reports, &later)?;
+            let (x, mut report) = solve(op, supports, reports, &later, None)?;
             if let Some(m) = report.map.as_mut() {
                 m.cross_validation = cross_validation;
             }
@@ -729,6 +746,7 @@ fn windowed_cross_validation(
     let window_inputs = FrameInputs {
         prior: Some(&prior),
         blur_sigma: fields.as_deref(),
+        start: None,
     };
     // the window keeps the whole burst's smoothness prior, so that c_λ is chosen for it
     let used: Vec<&Image> = (0..frames.len())

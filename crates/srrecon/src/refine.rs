@@ -40,12 +40,15 @@
 //! CLI: `xtask/studies/psf_photos.py --register --policies auto`, with and without
 //! `--cli-args --no-refine`): geometric-mean `eps_re` / bicubic 0.738 without and
 //! 0.724 with the refinement (0.668 with the true transforms); 29 bursts more than
-//! 1 % better (up to 24 %, the sharpest: x2 `tower` unblurred 0.728 -> 0.552), 2 more
-//! than 1 % worse (at most 1.3 %), the rest within 1 %. The bursts that gained were
+//! 1 % better (up to 24 %, the sharpest: x2 `tower` unblurred 0.728 -> 0.551), 1 more
+//! than 1 % worse (1.1 %), the rest within 1 %. The bursts that gained were
 //! those whose PSF came out below about 0.3 LR pixels; above, the change stayed
 //! within ±0.5 %. Mean registration error of the unblurred bursts 0.101 -> 0.094 LR
 //! px (σ 0.5: 0.060 -> 0.054). Cost: a refinement (a few Gauss–Newton passes over
-//! each frame) and a reconstruction per round; `cargo bench -p srrecon --
+//! each frame) and a reconstruction per round, started from the one before
+//! ([`crate::FrameInputs::start`]: the frames moved a fraction of a pixel, so the
+//! solve ends after a few iterations instead of converging again from the bicubic
+//! pilot); `cargo bench -p srrecon --
 //! pipeline_phase_registration_recommended_blind_psf_refined` times the pipeline
 //! with it forced on.
 //!
@@ -67,8 +70,8 @@
 //! the photographs above (`psf_photos.py --register --policies auto`, and `--cli-args
 //! --keep-model` for the model as asked): geometric mean 0.724 -> 0.686 (true
 //! transforms 0.668), mean registration error of the unblurred bursts 0.094 -> 0.050 LR
-//! px (worst 0.491 -> 0.178; σ 0.5: 0.054 -> 0.034), 31 bursts more than 1 % better (up
-//! to 41 %: x2 `tower` unblurred 0.552 -> 0.325), none more than 1 % worse. With every
+//! px (worst 0.491 -> 0.176; σ 0.5: 0.054 -> 0.034), 32 bursts more than 1 % better (up
+//! to 40 %: x2 `tower` unblurred 0.551 -> 0.329), none more than 1 % worse. With every
 //! frame also rotated by up to 1° (`--rotation 1`), where the affine model is right,
 //! every burst keeps its result (0.715 either way; true transforms 0.674).
 //!
@@ -83,14 +86,18 @@
 //! about as fast. On the photographs (the study prints the verdicts and ratios) the 59
 //! shift-only bursts where translations won had ratios of 1.000–1.163; with rotations
 //! up to 1°, 44 of 71 compared bursts were ruled out by the residuals (1.508–6.399)
-//! and the other 27 kept the model after reconstructing (1.062–1.492); every burst's
-//! result is the same as with neither shortcut, in both studies. The forced-refinement
+//! and the other 27 kept the model after reconstructing (1.062–1.492); the two
+//! shortcuts changed no burst's result in either study. (Starting the refinement's
+//! re-solves from the previous estimate, added after, left both geometric means as
+//! they were at three decimals and moved single bursts by up to ±2.5 %: 13 better and
+//! 8 worse by more than 0.2 % with shifts only, 3 and 15 with rotations; the figures
+//! above are with it.) The forced-refinement
 //! bench (`cargo bench -p srrecon --
 //! pipeline_phase_registration_recommended_blind_psf_refined`: blurred bursts with
 //! affine motion, rotations of up to 2°, refinement forced on; medians on 2 cores)
-//! takes 1.07 s for 8 frames of 128 x 96 and 13.4 s for 8 of 512 x 512, against 1.73
-//! and 27.3 s with the full comparison (commit 9541ef0) and 0.58 and 8.1 s before
-//! there was one.
+//! takes 0.68 s for 8 frames of 128 x 96 and 9.8 s for 8 of 512 x 512 (with the
+//! refinement's warm starts), against 1.73 and 27.3 s with the full comparison and cold
+//! starts (commit 9541ef0) and 0.58 and 8.1 s before there was a comparison.
 
 use imaging::Image;
 use imaging::geometry::{Model, Transform};

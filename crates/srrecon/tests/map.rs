@@ -11,7 +11,7 @@ use imaging::resample::Psf;
 use imaging::scenes::{Scene, render};
 use ndarray::Array2;
 use srrecon::baseline::bicubic;
-use srrecon::map::{CrossValidation, DataTerm, MapConfig, NoiseLevel, SmoothScenes, Weights, map};
+use srrecon::map::{CrossValidation, DataTerm, MapConfig, NoiseLevel, SmoothScenes, Weights, map, map_from};
 use srrecon::noise::{NoiseConfig, estimate_noise};
 use srrecon::operator::{Operator, OperatorConfig};
 use srrecon::robust::RobustConfig;
@@ -253,6 +253,82 @@ fn the_solver_descends_monotonically_and_reports_its_parameters() {
     };
     let m = map(&sys, x0.view(), &cfg).unwrap().1.map.unwrap();
     assert_eq!((m.noise_sigma, m.btv_weight, m.tikhonov_weight), (2.5, 0.05, 0.0));
+}
+
+#[test]
+fn a_warm_start_solves_the_same_problem_and_ends_sooner() {
+    let (hr, frames, t, op) = exact_burst(3.0);
+    let w: Vec<Array2<f32>> = (0..6).map(|k| op.support(k).unwrap()).collect();
+    let sys = System::new(&op, &frames, &w).unwrap();
+    let x0 = bicubic(frames[0].view(), 2.0).unwrap();
+    let cfg = MapConfig::default();
+    let (cold, cold_rep) = map(&sys, x0.view(), &cfg).unwrap();
+    assert!(cold_rep.converged && cold_rep.iterations > 3, "{cold_rep:?}");
+    // starting at the pilot is the cold start, step for step
+    let (same, same_rep) = map_from(&sys, x0.view(), Some(x0.view()), &cfg).unwrap();
+    assert_eq!(same_rep.objective, cold_rep.objective);
+    assert_eq!(same, cold);
+    // from the solution of a slightly different burst (every frame moved by 0.1 LR px,
+    // as a refinement would), the same objective with the same weights, reached sooner
+    let moved: Vec<Transform> = t
+        .iter()
+        .map(|h| Transform::translation(0.1, -0.1).compose(h))
+        .collect();
+    // exact_burst's frames and operator
+    let (lr, op_cfg) = (
+        frames[0].dim(),
+        OperatorConfig {
+            scale: 2.0,
+            ..Default::default()
+        },
+    );
+    let op2 = Operator::new(lr, &[lr; 6], &moved, None, &op_cfg).unwrap();
+    let sys2 = System::new(&op2, &frames, &w).unwrap();
+    let (near, _) = map(&sys2, x0.view(), &cfg).unwrap();
+    let (warm, warm_rep) = map_from(&sys, x0.view(), Some(near.view()), &cfg).unwrap();
+    assert!(
+        warm_rep.converged && warm_rep.iterations < cold_rep.iterations,
+        "{warm_rep:?}"
+    );
+    let (m_cold, m_warm) = (cold_rep.map.unwrap(), warm_rep.map.unwrap());
+    assert_eq!(
+        (m_warm.btv_weight, m_warm.tikhonov_weight),
+        (m_cold.btv_weight, m_cold.tikhonov_weight)
+    );
+    let (final_cold, final_warm) = (
+        *cold_rep.objective.last().unwrap(),
+        *warm_rep.objective.last().unwrap(),
+    );
+    assert!(final_warm < final_cold * 1.01, "{final_warm} vs {final_cold}");
+    let (e_cold, e_warm) = (rmse_inner(&cold, &hr, MARGIN), rmse_inner(&warm, &hr, MARGIN));
+    assert!(e_warm < 1.02 * e_cold, "{e_warm} vs {e_cold}");
+    // a start off the HR grid or with non-finite pixels is refused
+    let small = Array2::<f32>::zeros((5, 5));
+    assert!(matches!(
+        map_from(&sys, x0.view(), Some(small.view()), &cfg),
+        Err(Error::SizeMismatch { .. })
+    ));
+    let mut nan = x0.clone();
+    nan[[2, 3]] = f32::NAN;
+    assert!(matches!(
+        map_from(&sys, x0.view(), Some(nan.view()), &cfg),
+        Err(Error::NonFinite { .. })
+    ));
+    // and so by reconstruct_with, whatever the solver
+    for solver in [Solver::recommended(), Solver::default()] {
+        let rc = ReconstructionConfig {
+            operator: op_cfg,
+            solver,
+            ..Default::default()
+        };
+        for start in [small.view(), nan.view()] {
+            let inputs = FrameInputs {
+                start: Some(start),
+                ..Default::default()
+            };
+            assert!(reconstruct_with(&frames, &t, 0, &inputs, &rc).is_err());
+        }
+    }
 }
 
 #[test]
