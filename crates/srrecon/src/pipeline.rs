@@ -65,11 +65,11 @@ impl Registrar for register::Config {
         (self.model != Model::Translation && self.method.supports(Model::Translation)).then(|| {
             let mut t = self.clone();
             t.model = Model::Translation;
-            // a start of a richer model is no translation
-            t.initial = t.initial.map(|h| {
-                let m = h.matrix();
-                Transform::translation(m[0][2], m[1][2])
-            });
+            // a start of a richer model is no translation: keep its shift (projecting
+            // onto translations cannot fail)
+            t.initial = t
+                .initial
+                .and_then(|h| register::motion::project_to_model(&h, Model::Translation).ok());
             Box::new(t) as Box<dyn Registrar>
         })
     }

@@ -10,7 +10,7 @@ use imaging::scenes::{Scene, render};
 use srrecon::operator::OperatorConfig;
 use srrecon::psf::Psf;
 use srrecon::refine::{RefineConfig, prediction_misfit, refine_transforms};
-use srrecon::{Pipeline, PipelineConfig, ReconstructionConfig, Solver};
+use srrecon::{Pipeline, PipelineConfig, ReconstructionConfig};
 
 /// A sharp (point-sampled, strongly aliased) burst at x2 of `scene`, from `imaging`'s
 /// forward model (not srrecon's operator): HR truth, frames, true transforms.
@@ -87,10 +87,7 @@ fn pipeline_errors(
     refine: Option<RefineConfig>,
     known: bool,
 ) -> (f64, f64, usize) {
-    let mut reconstruction = ReconstructionConfig::recommended();
-    reconstruction.operator.scale = 2.0;
-    reconstruction.operator.psf = Psf::Gaussian { sigma: 0.3 };
-    reconstruction.solver = Solver::recommended();
+    let reconstruction = at_x2(0.3);
     let cfg = PipelineConfig {
         reconstruction,
         refine_registration: refine,
@@ -143,9 +140,7 @@ fn blurred_bursts_are_not_refined() {
     assert!(cfg.applies_to(&Psf::Gaussian { sigma: 0.4 }, 2.0).unwrap());
     assert!(cfg.applies_to(&Psf::None, 3.0).unwrap());
     let (_, frames, _) = aliased_burst(Scene::Mixed, 4, 5);
-    let mut reconstruction = ReconstructionConfig::recommended();
-    reconstruction.operator.scale = 2.0;
-    reconstruction.operator.psf = Psf::Gaussian { sigma: 1.5 };
+    let reconstruction = at_x2(1.5);
     let out = Pipeline::new(PipelineConfig {
         reconstruction,
         refine_registration: Some(cfg),
@@ -262,9 +257,7 @@ fn any_frame_can_be_the_reference_and_frames_may_differ_in_size() {
     let (_, mut frames, _) = aliased_burst(Scene::Buildings, 5, 12);
     // frame 0, not the reference, is the smaller one
     frames[0] = frames[0].slice(ndarray::s![2..70, 4..]).to_owned();
-    let mut reconstruction = ReconstructionConfig::recommended();
-    reconstruction.operator.scale = 2.0;
-    reconstruction.operator.psf = Psf::Gaussian { sigma: 0.3 };
+    let reconstruction = at_x2(0.3);
     let out = Pipeline::new(PipelineConfig {
         reference: 1,
         reconstruction,
@@ -346,6 +339,14 @@ impl srrecon::Registrar for Scripted {
     }
 }
 
+/// The recommended reconstruction at x2 with a Gaussian PSF of `sigma` HR px.
+fn at_x2(sigma: f64) -> ReconstructionConfig {
+    let mut reconstruction = ReconstructionConfig::recommended();
+    reconstruction.operator.scale = 2.0;
+    reconstruction.operator.psf = Psf::Gaussian { sigma };
+    reconstruction
+}
+
 /// A sharp burst at x2 moved by translations only, or by rotations of up to
 /// `rotation_deg` as well.
 fn moved_burst(rotation_deg: f64, seed: u64) -> (Vec<Image>, Vec<Transform>) {
@@ -388,9 +389,7 @@ fn compare_with(
     registrar: &dyn srrecon::Registrar,
     refine: RefineConfig,
 ) -> srrecon::MotionComparison {
-    let mut reconstruction = ReconstructionConfig::recommended();
-    reconstruction.operator.scale = 2.0;
-    reconstruction.operator.psf = Psf::Gaussian { sigma: 0.3 };
+    let reconstruction = at_x2(0.3);
     let pipeline = Pipeline::new(PipelineConfig {
         reconstruction,
         refine_registration: Some(refine),
@@ -530,9 +529,7 @@ fn an_iteration_cap_lowers_only_the_map_solvers_limit() {
 #[test]
 fn no_comparison_without_a_richer_model_or_when_switched_off() {
     let (frames, truth) = moved_burst(0.0, 23);
-    let mut reconstruction = ReconstructionConfig::recommended();
-    reconstruction.operator.scale = 2.0;
-    reconstruction.operator.psf = Psf::Gaussian { sigma: 0.3 };
+    let reconstruction = at_x2(0.3);
     let run = |refine: RefineConfig, translations: Option<&[Transform]>| {
         Pipeline::new(PipelineConfig {
             reconstruction,
