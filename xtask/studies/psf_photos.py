@@ -19,7 +19,9 @@ worse than bicubic.
 of passing the true ones, and reports the registration error (displacement at the
 frame centre, LR px, mean over frames 1..) and, on the aliased bursts where the CLI
 weighs its model against translations, the verdict and the ratio of the two
-registrations' residuals (JSON `motion_comparison`); `--policies` picks the `--psf` values (default
+registrations' residuals (JSON `motion_comparison`); with `--cli-args --blur-field`
+each run notes the fraction of the misfit the CLI's per-frame blur fields explain (JSON
+`blur_field_explained`); `--policies` picks the `--psf` values (default
 0.2,0.5,0.7,1.0,1.5,auto); `--cli-args "ARGS"` passes further arguments to every
 `hqimage superres` run (e.g. `--cli-args --no-refine` to leave out the refinement of
 the registration against the reconstruction, `srrecon::refine`); `--rotation DEG`
@@ -182,6 +184,8 @@ def main():
     reg_errors = {}
     # the CLI's motion comparison (aliased bursts): verdict -> residual ratios
     verdicts = {}
+    # with --cli-args --blur-field: the fraction of the misfit the CLI's fields explain
+    explained = []
     ratios = {p: [] for p in policies}
     with tempfile.TemporaryDirectory() as d:
         for scale, nframes in [(2.0, 6), (3.0, 10)]:
@@ -200,6 +204,10 @@ def main():
                             r = eps(img, hr) / base
                             ratios[p].append(r)
                             note = f" (fitted {j['psf']['estimated_total_sigma']:.2f})" if p == "auto" else ""
+                            x = j.get("blur_field_explained")
+                            if x is not None:
+                                explained.append(x)
+                                note += f" [blur fields explain {x:.3f}]"
                             if register:
                                 e = registration_error(j, matrices, frames[0].shape)
                                 reg_errors.setdefault(psf[0] + " " + str(psf[1]), []).append(e)
@@ -219,6 +227,9 @@ def main():
             print(f"blur {k}: mean registration error {sum(v) / len(v):.3f} LR px, worst {max(v):.3f}")
         for k, v in sorted(verdicts.items()):
             print(f"motion comparison, {k}: {len(v)} bursts, residual ratio {min(v):.3f}-{max(v):.3f}")
+    if explained:
+        print(f"blur fields estimated on {len(explained)} runs, "
+              f"explaining {min(explained):.3f}-{max(explained):.3f} of the misfit")
     for p in policies:
         v = ratios[p]
         g = math.exp(sum(math.log(x) for x in v) / len(v))

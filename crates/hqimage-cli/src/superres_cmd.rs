@@ -19,7 +19,9 @@
 //! most 1.3 times the blur fitted on the sharpest textured tile (`srrecon::blind_psf`:
 //! an assumed PSF wider than the real one makes the result ring, a narrower one only
 //! leaves part of the blur in; JSON `psf`); `--blur-field`
-//! estimates how each frame's blur varies around it over the image (`srrecon::blur_field`);
+//! estimates how each frame's blur varies around it over the image (`srrecon::blur_field`;
+//! JSON `blur_field_explained`, the fraction of the frames' misfit under the single PSF
+//! the variation explains, and per frame `blur_sigma_range`);
 //! `--cross-validate` chooses the map solver's regularisation weight per burst by
 //! cross-validation over the frames (`srrecon::map`, 3–12 times the time). Each
 //! frame's brightness relative to the reference is compensated by a smooth fitted
@@ -152,7 +154,8 @@ pub struct SuperresArgs {
     #[arg(long = "psf", value_name = "SIGMA|auto[:FRACTION]", default_value = "auto", value_parser = parse_psf)]
     pub psf: PsfChoice,
     /// Estimate a smoothly varying blur per frame around the PSF (frames blurred
-    /// differently: focus breathing, lens softness towards the corners).
+    /// differently: focus breathing, lens softness towards the corners). Not with a
+    /// PSF estimated as no blur (`--psf auto` on a sharp burst), which is kept.
     #[arg(long)]
     pub blur_field: bool,
     /// Skip the per-frame illumination compensation. By default a smooth gain field of
@@ -459,6 +462,7 @@ pub fn run(args: &SuperresArgs) -> CliResult<()> {
                 "kept_translation": c.kept_translation,
             })),
             "regularization": map,
+            "blur_field_explained": luma.reconstruction.blur_field_explained,
             "iterations": luma.reconstruction.solve.iterations,
             "frames": frames,
             "time_ms": time_ms,

@@ -156,6 +156,14 @@ fn superres_thesis_l1_and_known_noise() {
     ] {
         let out = d.join("hr.png");
         let v = superres_json(&frames, &t, &out, extra);
+        // blur fields only when asked for
+        let estimated = extra.contains(&"--blur-field");
+        assert_eq!(
+            v["blur_field_explained"].as_f64().is_some(),
+            estimated,
+            "{extra:?}: {}",
+            v["blur_field_explained"]
+        );
         if extra[0] == "--noise" {
             assert_eq!(v["regularization"]["noise_sigma"], 2.0);
         } else if extra[0] == "--cross-validate" {

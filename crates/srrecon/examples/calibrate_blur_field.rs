@@ -12,7 +12,8 @@
 //!
 //! Defaults: `1.25 2.25` (the span of thesis set 2) and tiles 16, 24, 32; run it with
 //! `1.5 1.5` for the uniform-blur check. Prints `eps_re / eps_re(bicubic)` per burst and
-//! the geometric mean.
+//! the geometric mean, and per burst the fraction of the misfit the fields explain
+//! (`Reconstruction::blur_field_explained`, one per tile size).
 
 mod support;
 
@@ -70,6 +71,7 @@ fn main() {
                 ..ReconstructionConfig::recommended()
             };
             let mut ratios = Vec::new();
+            let mut explained = Vec::new();
             for blur_field in std::iter::once(None).chain(tiles.iter().map(|&tile| {
                 Some(BlurFieldConfig {
                     tile,
@@ -80,15 +82,21 @@ fn main() {
                 let r = reconstruct_with(&b.frames, &b.transforms, 0, &FrameInputs::default(), &cfg)
                     .expect("reconstruct");
                 ratios.push(eps(&r.image, &b.truth) / eps(&bic, &b.truth));
+                explained.extend(r.blur_field_explained);
             }
             println!(
-                "{:>8} sigma {sigma}: single PSF {:.4}  estimated fields (tile {}) {}",
+                "{:>8} sigma {sigma}: single PSF {:.4}  estimated fields (tile {}) {}  explaining {}",
                 scene.name(),
                 ratios[0],
                 tiles.iter().map(|t| t.to_string()).collect::<Vec<_>>().join(", "),
                 ratios[1..]
                     .iter()
                     .map(|r| format!("{r:.4}"))
+                    .collect::<Vec<_>>()
+                    .join(" "),
+                explained
+                    .iter()
+                    .map(|x| format!("{x:.3}"))
                     .collect::<Vec<_>>()
                     .join(" ")
             );

@@ -33,6 +33,21 @@
 //! Tile values are smoothed by a 3 x 3 binomial filter weighted by the tiles' data and
 //! read at every HR pixel by bilinear interpolation in the frame's coordinates.
 //!
+//! # How much the fields explain
+//!
+//! The estimate also reports how much of the frames' misfit the variation explains
+//! ([`BlurFields::explained`]):
+//!
+//! ```text
+//! explained = 1 - E(ṽ) / E(v_A),   E(v) = Σ_k Σ_t E_kt(v_kt)
+//! ```
+//!
+//! with `ṽ` the smoothed tile variances (before the level shift), `v_A` the single
+//! variance that minimises `Σ_k Σ_t E_kt` (the best uniform blur for `x̂`) and
+//! `E_kt(v)` read from the parabola through the three candidates nearest `v`. Noise
+//! adds to both misfits, so noisy bursts explain less for the same variation. It
+//! measures the fit, not the benefit (below), so it is a diagnostic, not a switch.
+//!
 //! # Measured
 //!
 //! `examples/calibrate_blur_field.rs`: bursts of 8 frames of the `mixed`, `foliage`,
@@ -42,8 +57,17 @@
 //! mean of `eps_re / bicubic` goes from 0.624 with the single PSF to 0.584 with
 //! estimated fields (per burst −1.4 % to −13.4 %; least on `texture` and at σ 6). With
 //! uniform blur (σ 1.5, `calibrate_blur_field 1.5 1.5 16`) it stays 0.575 (per burst
-//! −0.3 % to +0.1 %). On
-//! the thesis's set 2 see `docs/results/superres.md`. The estimation costs one forward
+//! −0.3 % to +0.1 %). The fraction explained is 0.016–0.81 with varying blur (least
+//! on `texture` and `foliage` at σ 6) and 0.002–0.066 with uniform blur.
+//!
+//! On photographs (`xtask/studies/psf_photos.py --cli-args --blur-field`: 120 bursts
+//! made by OpenCV with one blur per burst, the PSF estimated blindly; 102 of them
+//! with a PSF not estimated as no blur) the fields changed single bursts by −5.1 % to
+//! +6.2 % (40 better and 28 worse by more than 0.2 %) and left the geometric mean at
+//! 0.668. The fraction explained (−0.08 to 0.14) did not tell the bursts they helped
+//! from those they hurt: its largest values came from unblurred, aliased bursts. So the fields
+//! stay an option (the CLI's `--blur-field`), not a default. On the thesis's set 2 see
+//! `docs/results/superres.md`. The estimation costs one forward
 //! pass per candidate and one more solve, whose forward and adjoint passes blur once
 //! per level of the burst's shared blur stack.
 
@@ -139,6 +163,18 @@ impl BlurFieldConfig {
     }
 }
 
+/// The result of [`estimate_blur_fields`].
+#[derive(Debug, Clone)]
+pub struct BlurFields {
+    /// One field per frame: the whole Gaussian PSF's sigma (HR pixels) at every pixel
+    /// of the reference's HR grid.
+    pub fields: Vec<Image>,
+    /// Fraction of the frames' prediction misfit under the best single blur that the
+    /// fields' variation explains (module docs; at most 1, near 0 or below when the
+    /// frames are blurred alike).
+    pub explained: f64,
+}
+
 /// Per frame: the tile grid's shape and, per tile, the data weight and the prediction
 /// error of every candidate.
 struct TileErrors {
@@ -164,7 +200,8 @@ pub(crate) fn gaussian_sigma(psf: &Psf) -> Result<f64> {
 /// Estimates one blur field per frame (sigma in HR pixels on the reference's HR grid,
 /// the whole Gaussian PSF of that frame: use it with `Psf::None` in the operator) from
 /// the frames, their transforms (reference LR -> frame LR), optional gain fields,
-/// per-pixel data weights (0 = unused) and a reconstruction `x` on the HR grid.
+/// per-pixel data weights (0 = unused) and a reconstruction `x` on the HR grid, and
+/// how much of the frames' misfit they explain ([`BlurFields::explained`]).
 /// `config.psf` must be Gaussian; its sigma sets the fields' mean level.
 #[allow(clippy::too_many_arguments)]
 pub fn estimate_blur_fields(
@@ -176,7 +213,7 @@ pub fn estimate_blur_fields(
     x: &Image,
     operator: &OperatorConfig,
     config: &BlurFieldConfig,
-) -> Result<Vec<Image>> {
+) -> Result<BlurFields> {
     config.validate()?;
     let sigma0 = gaussian_sigma(&operator.psf)?;
     validate_frames(frames, reference)?;
@@ -283,6 +320,7 @@ pub fn estimate_blur_fields(
     if wsum <= 0.0 {
         return Err(Error::NoUsableFrames("no data for blur-field estimation"));
     }
+    let explained = explained_fraction(&tiles, &estimates, &vars);
     let shift = sigma0 * sigma0 - sum / wsum;
     let (vmin, vmax) = (vars[0], vars[nc - 1]);
     for e in &mut estimates {
@@ -293,7 +331,7 @@ pub fn estimate_blur_fields(
 
     // smooth the tile grids and read them at every HR pixel of the reference grid
     let scale = operator.scale;
-    Ok(tiles
+    let fields = tiles
         .par_iter()
         .zip(estimates.par_iter())
         .zip(transforms.par_iter())
@@ -312,7 +350,50 @@ pub fn estimate_blur_fields(
                 bilinear(&smooth, t.rows, t.cols, ty, tx).max(0.0).sqrt() as f32
             })
         })
-        .collect())
+        .collect();
+    Ok(BlurFields { fields, explained })
+}
+
+/// `1 - E(ṽ) / E(v_A)` over the tiles with data (module docs): `ṽ` the smoothed tile
+/// variances `estimates`, `v_A` the minimum of the summed error curve.
+fn explained_fraction(tiles: &[TileErrors], estimates: &[Vec<f64>], vars: &[f64]) -> f64 {
+    let nc = vars.len();
+    let mut total = vec![0.0; nc];
+    for t in tiles {
+        for (i, _) in t.weight.iter().enumerate().filter(|(_, w)| **w > 0.0) {
+            for (s, e) in total.iter_mut().zip(&t.error[i * nc..(i + 1) * nc]) {
+                *s += e;
+            }
+        }
+    }
+    let uniform = minimum_variance(&total, vars);
+    let (mut single, mut varying) = (0.0, 0.0);
+    for (t, e) in tiles.iter().zip(estimates) {
+        let smooth = smooth_tiles(t, e);
+        for (i, _) in t.weight.iter().enumerate().filter(|(_, w)| **w > 0.0) {
+            let curve = &t.error[i * nc..(i + 1) * nc];
+            single += error_at(curve, vars, uniform);
+            varying += error_at(curve, vars, smooth[i]);
+        }
+    }
+    if single > 0.0 && varying.is_finite() {
+        1.0 - varying / single
+    } else {
+        0.0
+    }
+}
+
+/// The error curve `err` over candidate variances `vars` at `v`, read from the
+/// parabola through the three candidates nearest `v` (`vars` ascending, at least 3).
+fn error_at(err: &[f64], vars: &[f64], v: f64) -> f64 {
+    let n = vars.len();
+    let j = vars.partition_point(|&x| x < v).clamp(1, n - 2);
+    let (x0, x1, x2) = (vars[j - 1], vars[j], vars[j + 1]);
+    let (e0, e1, e2) = (err[j - 1], err[j], err[j + 1]);
+    let d01 = (e1 - e0) / (x1 - x0);
+    let d12 = (e2 - e1) / (x2 - x1);
+    let curv = (d12 - d01) / (x2 - x0);
+    e0 + d01 * (v - x0) + curv * (v - x0) * (v - x1)
 }
 
 /// The variance at the minimum of the error curve `err` over candidate variances
@@ -408,6 +489,18 @@ mod tests {
         assert_eq!(minimum_variance(&err, &vars), *vars.last().unwrap());
         // a flat curve gives the (first) candidate, not a NaN
         assert!(minimum_variance(&vec![1.0; vars.len()], &vars).is_finite());
+    }
+
+    #[test]
+    fn the_error_between_candidates_is_read_from_a_parabola() {
+        let cfg = BlurFieldConfig::default();
+        let vars: Vec<f64> = cfg.sigmas(1.5).iter().map(|s| s * s).collect();
+        let curve = |v: f64| 3.0 + 0.5 * (v - 2.2) * (v - 2.2);
+        let err: Vec<f64> = vars.iter().map(|&v| curve(v)).collect();
+        // inside, at a candidate and at both ends of the range
+        for v in [vars[0], 1.1, 2.2, vars[4], 3.9, vars[vars.len() - 1]] {
+            assert!((error_at(&err, &vars, v) - curve(v)).abs() < 1e-9, "at {v}");
+        }
     }
 
     #[test]

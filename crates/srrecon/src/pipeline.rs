@@ -480,7 +480,7 @@ impl Pipeline {
             burst_misfit(frames, &b.transforms, reference, &both, r, rc, refine.margin)
         };
         // a reconstruction that needed a single solve is the quick one already
-        let (given, iterations) = if rec.passes == 1 && rc.blur_field.is_none() {
+        let (given, iterations) = if rec.passes == 1 {
             (misfit(&burst, &rec)?, rec.solve.iterations)
         } else {
             let r = solve(&burst, &quick)?;

@@ -146,9 +146,14 @@ pub struct ReconstructionConfig {
     /// Outlier-frame handling.
     pub weighting: FrameWeighting,
     /// Blind estimation of a spatially varying blur per frame
-    /// ([`crate::blur_field`]; needs a Gaussian PSF, whose sigma sets the mean level);
-    /// `None` (default) = the configured PSF for every frame. Ignored when
-    /// [`FrameInputs::blur_sigma`] gives the fields.
+    /// ([`crate::blur_field`]; needs a Gaussian PSF, whose sigma sets the mean level; a
+    /// Gaussian of sigma 0, as the blind PSF estimate gives for a sharp burst, leaves no
+    /// level to vary around and is kept without fields); `None` (default) = the
+    /// configured PSF for every frame. Ignored when [`FrameInputs::blur_sigma`]
+    /// gives the fields. With blur varying between frames the fields lower the error
+    /// by 1–13 %; with one blur for all frames they change it by −5 % to +6 %
+    /// ([`crate::blur_field`], module docs), so the recommended configuration leaves
+    /// them out.
     pub blur_field: Option<BlurFieldConfig>,
 }
 
@@ -203,6 +208,11 @@ pub struct Reconstruction {
     /// Solves run: 1, plus one per blur-field round, plus one when frame weights
     /// changed.
     pub passes: usize,
+    /// With blur-field estimation ([`ReconstructionConfig::blur_field`]): the fraction
+    /// of the frames' misfit under a single blur that the last round's fields explain
+    /// ([`crate::blur_field::BlurFields::explained`]). `None` when no fields were
+    /// estimated.
+    pub blur_field_explained: Option<f64>,
 }
 
 /// Reconstructs the HR image from `frames` with known `transforms` (reference LR ->
@@ -332,10 +342,15 @@ pub fn reconstruct_with(
             reason: "must be a valid Gaussian sigma (finite, >= 0)",
         })?;
     }
-    if let Some(b) = &config.blur_field
-        && inputs.blur_sigma.is_none()
-    {
+    if let Some(b) = &config.blur_field {
         b.validate()?;
+    }
+    // a Gaussian of sigma 0 leaves the fields no level to vary around
+    let sharp = matches!(config.operator.psf, crate::psf::Psf::Gaussian { sigma } if sigma == 0.0);
+    let blur_field = config
+        .blur_field
+        .filter(|_| inputs.blur_sigma.is_none() && !sharp);
+    if blur_field.is_some() {
         gaussian_sigma(&config.operator.psf)?;
     }
     let scale = config.operator.scale;
@@ -473,15 +488,14 @@ pub fn reconstruct_with(
             }
             Ok((x, report))
         };
-    if let Some(bcfg) = &config.blur_field
-        && inputs.blur_sigma.is_none()
-    {
+    let mut blur_field_explained = None;
+    if let Some(bcfg) = &blur_field {
         let blur_free = OperatorConfig {
             psf: crate::psf::Psf::None,
             ..config.operator
         };
         for _ in 0..bcfg.rounds {
-            let fields = estimate_blur_fields(
+            let estimate = estimate_blur_fields(
                 frames,
                 transforms,
                 reference,
@@ -491,6 +505,8 @@ pub fn reconstruct_with(
                 &config.operator,
                 bcfg,
             )?;
+            blur_field_explained = Some(estimate.explained);
+            let fields = estimate.fields;
             op = Operator::new(
                 frames[reference].dim(),
                 &dims,
@@ -625,6 +641,7 @@ pub fn reconstruct_with(
         frames: reports,
         solve: report,
         passes,
+        blur_field_explained,
     })
 }
 

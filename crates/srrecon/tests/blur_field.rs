@@ -126,6 +126,10 @@ fn relative_blur_between_frames_is_recovered() {
         &BlurFieldConfig::default(),
     )
     .unwrap();
+    // far above the gate: the variation explains most of a single blur's misfit
+    println!("explained {:.3}", est.explained);
+    assert!(est.explained > 0.3, "explained {:.3}", est.explained);
+    let est = est.fields;
     assert_eq!(est.len(), 8);
     assert!(est.iter().all(|f| f.dim() == (h, w)));
     let (rel_est, rel_true) = (relative_variances(&est), relative_variances(truth_fields));
@@ -154,8 +158,8 @@ fn relative_blur_between_frames_is_recovered() {
     assert!((mean_var - MID * MID).abs() < 0.3, "mean variance {mean_var:.3}");
 }
 
-/// `eps_re` with the single PSF and with estimated fields, each at most `limit` times
-/// the other's as the test requires (`estimated <= limit * single`).
+/// `eps_re` with the single PSF and with estimated fields, the latter at most `limit`
+/// times the former.
 fn single_vs_estimated(b: &Burst, limit: f64, what: &str) {
     let single = eps(b, &config(None));
     let estimated = eps(b, &config(Some(BlurFieldConfig::default())));
@@ -193,6 +197,45 @@ fn estimated_fields_beat_a_single_psf_on_varying_blur() {
 fn estimation_costs_little_when_the_blur_is_uniform() {
     let b = burst(Scene::Mixed, false, 3.0, 9);
     single_vs_estimated(&b, 1.02, "uniform blur");
+}
+
+#[test]
+fn the_fraction_explained_tells_varying_from_uniform_blur() {
+    let explained = |b: &Burst| {
+        let cfg = config(Some(BlurFieldConfig::default()));
+        let r = reconstruct_with(&b.frames, &b.transforms, 0, &FrameInputs::default(), &cfg).unwrap();
+        r.blur_field_explained.unwrap()
+    };
+    let uniform = explained(&burst(Scene::Mixed, false, 3.0, 9));
+    let varying = explained(&burst(Scene::Mixed, true, 3.0, 9));
+    println!("explained: uniform blur {uniform:.4}, varying blur {varying:.4}");
+    // at most a few per cent with one blur; most of the misfit where it varies
+    assert!(uniform < 0.02, "uniform blur: explained {uniform:.4}");
+    assert!(varying > 0.2, "varying blur: explained {varying:.4}");
+}
+
+#[test]
+fn a_psf_of_no_blur_is_kept_without_fields() {
+    // what the blind PSF estimate gives for a sharp burst
+    let b = burst(Scene::Mixed, false, 1.0, 13);
+    let sharp = ReconstructionConfig {
+        operator: OperatorConfig {
+            scale: SCALE,
+            psf: Psf::Gaussian { sigma: 0.0 },
+            ..Default::default()
+        },
+        blur_field: Some(BlurFieldConfig::default()),
+        ..ReconstructionConfig::recommended()
+    };
+    let r = reconstruct_with(&b.frames, &b.transforms, 0, &FrameInputs::default(), &sharp).unwrap();
+    assert_eq!(r.blur_field_explained, None);
+    assert!(r.frames.iter().all(|f| f.blur_sigma_range.is_none()));
+    let without = ReconstructionConfig {
+        blur_field: None,
+        ..sharp
+    };
+    let w = reconstruct_with(&b.frames, &b.transforms, 0, &FrameInputs::default(), &without).unwrap();
+    assert_eq!(r.image, w.image);
 }
 
 #[test]
