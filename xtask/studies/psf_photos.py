@@ -21,7 +21,9 @@ frame centre, LR px, mean over frames 1..) and, on the aliased bursts where the 
 weighs its model against translations, the verdict and the ratio of the two
 registrations' residuals (JSON `motion_comparison`); with `--cli-args --blur-field`
 each run notes the fraction of the misfit the CLI's per-frame blur fields explain (JSON
-`blur_field_explained`); `--policies` picks the `--psf` values (default
+`blur_field_explained`); `--compare-args "ARGS"` runs every burst a second time with
+ARGS instead of the `--cli-args` and reports the change per burst and in summary;
+`--policies` picks the `--psf` values (default
 0.2,0.5,0.7,1.0,1.5,auto); `--cli-args "ARGS"` passes further arguments to every
 `hqimage superres` run (e.g. `--cli-args --no-refine` to leave out the refinement of
 the registration against the reconstruction, `srrecon::refine`); `--rotation DEG`
@@ -179,6 +181,13 @@ def main():
         i = argv.index("--cli-args")
         extra = argv[i + 1].split()
         argv = argv[:i] + argv[i + 2:]
+    compare = None
+    if "--compare-args" in argv:
+        i = argv.index("--compare-args")
+        compare = argv[i + 1].split()
+        argv = argv[:i] + argv[i + 2:]
+    # per policy: ratio with --cli-args over ratio with --compare-args, per burst
+    changes = {p: [] for p in policies}
     photos = [(os.path.basename(p), p, 1, (0, 0)) for p in argv] or default_photos()
     dropped = 0
     reg_errors = {}
@@ -219,6 +228,11 @@ def main():
                                          else "translations ruled out by the residuals")
                                     verdicts.setdefault(v, []).append(c["residual_ratio"])
                                     note += f" [{v}, residual ratio {c['residual_ratio']:.3f}]"
+                            if compare is not None:
+                                img2, _ = superres(frames, matrices, scale, p, d, register, compare)
+                                change = r / (eps(img2, hr) / base) - 1.0
+                                changes[p].append(change)
+                                note += f" [{100 * change:+.1f} % vs --compare-args]"
                             row.append(f"{p} {r:.3f}{note}")
                         print(f"x{scale:g} {name} {psf[0]} {psf[1]:g} noise {noise:g}: " + "  ".join(row), flush=True)
     if register:
@@ -235,6 +249,10 @@ def main():
         g = math.exp(sum(math.log(x) for x in v) / len(v))
         print(f"--psf {p}: geometric-mean ratio to bicubic {g:.3f}, worst {max(v):.3f}, "
               f"worse than bicubic on {sum(x > 1 for x in v)} of {len(v)} bursts")
+        c = changes[p]
+        if c:
+            print(f"--psf {p} vs --compare-args: per burst {100 * min(c):+.1f} % to {100 * max(c):+.1f} %, "
+                  f"{sum(x < -0.002 for x in c)} better and {sum(x > 0.002 for x in c)} worse by more than 0.2 %")
 
 
 if __name__ == "__main__":

@@ -60,11 +60,11 @@
 //! −0.3 % to +0.1 %). The fraction explained is 0.016–0.81 with varying blur (least
 //! on `texture` and `foliage` at σ 6) and 0.002–0.066 with uniform blur.
 //!
-//! On photographs (`xtask/studies/psf_photos.py --cli-args --blur-field`: 120 bursts
-//! made by OpenCV with one blur per burst, the PSF estimated blindly; 102 of them
-//! with a PSF not estimated as no blur) the fields changed single bursts by −5.1 % to
-//! +6.2 % (40 better and 28 worse by more than 0.2 %) and left the geometric mean at
-//! 0.668. The fraction explained (−0.08 to 0.14) did not tell the bursts they helped
+//! On photographs (`xtask/studies/psf_photos.py --policies auto --cli-args
+//! --blur-field --compare-args ""`: 120 bursts made by OpenCV with one blur per burst,
+//! the PSF estimated blindly; 102 of them with a PSF not estimated as no blur) the
+//! fields changed single bursts by −5.1 % to +6.1 % (37 better and 23 worse by more
+//! than 0.2 %) and left the geometric mean at 0.668. The fraction explained (−0.08 to 0.14) did not tell the bursts they helped
 //! from those they hurt: its largest values came from unblurred, aliased bursts. So the fields
 //! stay an option (the CLI's `--blur-field`), not a default. On the thesis's set 2 see
 //! `docs/results/superres.md`. The estimation costs one forward
