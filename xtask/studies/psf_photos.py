@@ -244,6 +244,11 @@ def main():
     if explained:
         print(f"blur fields estimated on {len(explained)} runs, "
               f"explaining {min(explained):.3f}-{max(explained):.3f} of the misfit")
+    if len(policies) > 1:
+        # how much a per-burst choice among the policies could gain over each of them
+        best = [min(r) for r in zip(*(ratios[p] for p in policies))]
+        g = math.exp(sum(math.log(x) for x in best) / len(best))
+        print(f"best policy per burst: geometric-mean ratio to bicubic {g:.3f}, worst {max(best):.3f}")
     for p in policies:
         v = ratios[p]
         g = math.exp(sum(math.log(x) for x in v) / len(v))

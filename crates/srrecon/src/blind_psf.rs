@@ -87,6 +87,13 @@
 //! (scratch runs of an earlier draft, tiles from the corner). The cost is a spectrum
 //! fit per tile: 33 instead of 25 ms for 8 frames of 128 x 96, about 108 ms either way
 //! for 8 of 512 x 512 (`cargo bench -p srrecon -- blind_psf`).
+//!
+//! How far the estimate is from the best width: choosing per burst the best of the
+//! study's policies (`--psf` 0.2, 0.5, 0.7, 1.0, 1.5 and auto; `xtask/studies/psf_photos.py`
+//! without arguments, line "best policy per burst") would give the photographs 0.602
+//! (worst 0.99) against the estimate's 0.668 (worst 1.23): the width is the largest
+//! single lever on such bursts. The frames cannot supply that choice by their spectrum
+//! alone (module docs above).
 
 use imaging::Image;
 use ndarray::ArrayView2;
