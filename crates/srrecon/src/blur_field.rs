@@ -386,14 +386,8 @@ fn explained_fraction(tiles: &[TileErrors], estimates: &[Vec<f64>], vars: &[f64]
 /// The error curve `err` over candidate variances `vars` at `v`, read from the
 /// parabola through the three candidates nearest `v` (`vars` ascending, at least 3).
 fn error_at(err: &[f64], vars: &[f64], v: f64) -> f64 {
-    let n = vars.len();
-    let j = vars.partition_point(|&x| x < v).clamp(1, n - 2);
-    let (x0, x1, x2) = (vars[j - 1], vars[j], vars[j + 1]);
-    let (e0, e1, e2) = (err[j - 1], err[j], err[j + 1]);
-    let d01 = (e1 - e0) / (x1 - x0);
-    let d12 = (e2 - e1) / (x2 - x1);
-    let curv = (d12 - d01) / (x2 - x0);
-    e0 + d01 * (v - x0) + curv * (v - x0) * (v - x1)
+    let j = vars.partition_point(|&x| x < v).clamp(1, vars.len() - 2);
+    Parabola::through(err, vars, j).at(v)
 }
 
 /// The variance at the minimum of the error curve `err` over candidate variances
@@ -406,16 +400,44 @@ fn minimum_variance(err: &[f64], vars: &[f64]) -> f64 {
     if j == 0 || j + 1 >= err.len() {
         return vars[j];
     }
-    let (x0, x1, x2) = (vars[j - 1], vars[j], vars[j + 1]);
-    let (e0, e1, e2) = (err[j - 1], err[j], err[j + 1]);
-    // Newton form p(v) = e0 + d01 (v - x0) + curv (v - x0)(v - x1); p'(v) = 0
-    let d01 = (e1 - e0) / (x1 - x0);
-    let d12 = (e2 - e1) / (x2 - x1);
-    let curv = (d12 - d01) / (x2 - x0);
-    if curv.is_nan() || curv <= 0.0 {
-        return x1;
+    let p = Parabola::through(err, vars, j);
+    if p.curv.is_nan() || p.curv <= 0.0 {
+        return vars[j];
     }
-    (0.5 * (x0 + x1) - d01 / (2.0 * curv)).clamp(x0, x2)
+    // p'(v) = 0
+    (0.5 * (p.x0 + p.x1) - p.d01 / (2.0 * p.curv)).clamp(p.x0, vars[j + 1])
+}
+
+/// The parabola through the error curve at candidates `j - 1`, `j`, `j + 1`, in
+/// Newton form `p(v) = e0 + d01 (v - x0) + curv (v - x0)(v - x1)`.
+struct Parabola {
+    x0: f64,
+    x1: f64,
+    e0: f64,
+    d01: f64,
+    curv: f64,
+}
+
+impl Parabola {
+    /// Needs `1 <= j < vars.len() - 1`.
+    fn through(err: &[f64], vars: &[f64], j: usize) -> Self {
+        let (x0, x1, x2) = (vars[j - 1], vars[j], vars[j + 1]);
+        let (e0, e1, e2) = (err[j - 1], err[j], err[j + 1]);
+        let d01 = (e1 - e0) / (x1 - x0);
+        let d12 = (e2 - e1) / (x2 - x1);
+        let curv = (d12 - d01) / (x2 - x0);
+        Self {
+            x0,
+            x1,
+            e0,
+            d01,
+            curv,
+        }
+    }
+
+    fn at(&self, v: f64) -> f64 {
+        self.e0 + self.d01 * (v - self.x0) + self.curv * (v - self.x0) * (v - self.x1)
+    }
 }
 
 /// Tile estimates smoothed by a 3 x 3 binomial kernel weighted by the tiles' data;

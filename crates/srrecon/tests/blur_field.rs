@@ -71,10 +71,15 @@ fn burst(scene: Scene, varying: bool, sigma: f64, seed: u64) -> Burst {
 }
 
 fn config(blur_field: Option<BlurFieldConfig>) -> ReconstructionConfig {
+    with_psf(Psf::Gaussian { sigma: MID }, blur_field)
+}
+
+/// The recommended reconstruction at the test's magnification with `psf`.
+fn with_psf(psf: Psf, blur_field: Option<BlurFieldConfig>) -> ReconstructionConfig {
     ReconstructionConfig {
         operator: OperatorConfig {
             scale: SCALE,
-            psf: Psf::Gaussian { sigma: MID },
+            psf,
             ..Default::default()
         },
         blur_field,
@@ -218,15 +223,7 @@ fn the_fraction_explained_tells_varying_from_uniform_blur() {
 fn a_psf_of_no_blur_is_kept_without_fields() {
     // what the blind PSF estimate gives for a sharp burst
     let b = burst(Scene::Mixed, false, 1.0, 13);
-    let sharp = ReconstructionConfig {
-        operator: OperatorConfig {
-            scale: SCALE,
-            psf: Psf::Gaussian { sigma: 0.0 },
-            ..Default::default()
-        },
-        blur_field: Some(BlurFieldConfig::default()),
-        ..ReconstructionConfig::recommended()
-    };
+    let sharp = with_psf(Psf::Gaussian { sigma: 0.0 }, Some(BlurFieldConfig::default()));
     let r = reconstruct_with(&b.frames, &b.transforms, 0, &FrameInputs::default(), &sharp).unwrap();
     assert_eq!(r.blur_field_explained, None);
     assert!(r.frames.iter().all(|f| f.blur_sigma_range.is_none()));
@@ -241,15 +238,7 @@ fn a_psf_of_no_blur_is_kept_without_fields() {
 #[test]
 fn bad_settings_are_typed_errors() {
     let b = burst(Scene::Mixed, false, 1.0, 11);
-    let box_psf = ReconstructionConfig {
-        operator: OperatorConfig {
-            scale: SCALE,
-            psf: Psf::Box { width: 2.0 },
-            ..Default::default()
-        },
-        blur_field: Some(BlurFieldConfig::default()),
-        ..ReconstructionConfig::recommended()
-    };
+    let box_psf = with_psf(Psf::Box { width: 2.0 }, Some(BlurFieldConfig::default()));
     let r = reconstruct_with(&b.frames, &b.transforms, 0, &FrameInputs::default(), &box_psf);
     assert!(matches!(r, Err(Error::InvalidParameter { .. })), "{r:?}");
     for bad in [
