@@ -8,7 +8,7 @@
 //! { "convention": "...", "spec": {...}, "pairs": [ { "id", "set", "model",
 //!   "reference", "moving", "matrix": [[..],[..],[..]], "scene", "scene_seed",
 //!   "degradation": { "noise_sigma", "blur_sigma", "varblur", "illum_darkest",
-//!                    "jpeg_quality" } }, ... ] }
+//!                    "contrast", "jpeg_quality" } }, ... ] }
 //! ```
 
 use std::path::Path;
@@ -57,6 +57,12 @@ pub struct SetSpec {
     /// Radial illumination: the darkest gain range `[min, max]` relative to the brightest.
     #[serde(default)]
     pub illum_darkest: Option<[f64; 2]>,
+    /// Contrast change of one image of each pair (the reference or the moving image,
+    /// at random): `I' = p + c (I - p)` with `c` log-uniform in `[min, max]` and the
+    /// pivot `p` uniform in [`CONTRAST_PIVOT`] grey levels, before noise — an
+    /// exposure or contrast setting with a black level, or haze.
+    #[serde(default)]
+    pub contrast: Option<[f64; 2]>,
     /// JPEG quality of a final round trip.
     #[serde(default)]
     pub jpeg: Option<u8>,
@@ -96,6 +102,9 @@ pub struct Degradation {
     pub varblur: Option<[f64; 2]>,
     /// Darkest illumination gain of the reference and the moving image.
     pub illum_darkest: Option<[f64; 2]>,
+    /// Contrast factor of the reference and the moving image (one of them 1).
+    #[serde(default)]
+    pub contrast: Option<[f64; 2]>,
     /// JPEG quality.
     pub jpeg_quality: Option<u8>,
 }
@@ -193,7 +202,7 @@ fn sample_transform(
 
 /// Renders one image of a pair: the scene seen through `h` (identity for the reference),
 /// formed at `ss` times the output resolution, then degraded. `s` draws the per-image
-/// random parameters.
+/// random parameters; `contrast` is the image's contrast change `(c, p)`, if any.
 #[allow(clippy::too_many_arguments)]
 fn form_image(
     scene_hr: &Image,
@@ -202,6 +211,7 @@ fn form_image(
     spec: &RegistrationSpec,
     set: &SetSpec,
     noise: f64,
+    contrast: Option<(f64, f64)>,
     s: &mut Sampler,
 ) -> Result<(Image, Option<f64>), String> {
     let e = |e: imaging::Error| e.to_string();
@@ -232,6 +242,9 @@ fn form_image(
         img = imaging::illumination::apply_gain(img.view(), gain.view()).map_err(e)?;
         darkest = Some(d);
     }
+    if let Some((c, p)) = contrast {
+        img.mapv_inplace(|v| (p + c * (f64::from(v) - p)) as f32);
+    }
     if noise > 0.0 {
         img = imaging::noise::add_gaussian_noise(img.view(), noise, s.next_u64()).map_err(e)?;
     }
@@ -241,6 +254,10 @@ fn form_image(
     }
     Ok((img, darkest))
 }
+
+/// Range of the pivot of a set's contrast change, grey levels: from a black level
+/// (darkened image) to a bright haze.
+pub const CONTRAST_PIVOT: [f64; 2] = [64.0, 192.0];
 
 /// Extra scene border beyond the exact reach (output pixels): room for the blur and
 /// interpolation kernels.
@@ -295,6 +312,14 @@ fn make_pair(spec: &RegistrationSpec, job: Job, out: &Path) -> Result<PairRecord
     let margin = ss * (view_reach(&h, spec.rows, spec.cols)?.ceil() as usize + MARGIN_PAD_PX);
     let scene_dim = (spec.rows * ss + 2 * margin, spec.cols * ss + 2 * margin);
     let scene_hr = imaging::scenes::render(scene, scene_dim, scene_seed).map_err(|e| e.to_string())?;
+    // the contrast change (c, pivot) and whether the reference (else the moving image)
+    // gets it; drawn only for sets that have one, so other sets keep their pairs
+    let contrast = set.contrast.map(|[lo, hi]| {
+        let c = s.uniform(lo.ln(), hi.ln()).exp();
+        let p = s.uniform(CONTRAST_PIVOT[0], CONTRAST_PIVOT[1]);
+        ((c, p), s.below(2) == 0)
+    });
+    let on = |reference: bool| contrast.and_then(|(cp, on_ref)| (on_ref == reference).then_some(cp));
     let (ref_img, d_ref) = form_image(
         &scene_hr,
         margin,
@@ -302,9 +327,10 @@ fn make_pair(spec: &RegistrationSpec, job: Job, out: &Path) -> Result<PairRecord
         spec,
         set,
         noise,
+        on(true),
         &mut s,
     )?;
-    let (mov_img, d_mov) = form_image(&scene_hr, margin, &h, spec, set, noise, &mut s)?;
+    let (mov_img, d_mov) = form_image(&scene_hr, margin, &h, spec, set, noise, on(false), &mut s)?;
     let id = format!("{}-{}-n{}-{:03}", set.name, model.name(), noise, job.index);
     let dir = out.join(&set.name);
     let (rel_ref, rel_mov) = (
@@ -330,6 +356,7 @@ fn make_pair(spec: &RegistrationSpec, job: Job, out: &Path) -> Result<PairRecord
             blur_sigma: set.blur,
             varblur: set.varblur,
             illum_darkest: d_ref.zip(d_mov).map(|(a, b)| [a, b]),
+            contrast: contrast.map(|((c, _), on_ref)| if on_ref { [c, 1.0] } else { [1.0, c] }),
             jpeg_quality: set.jpeg,
         },
     })
@@ -447,6 +474,7 @@ mod tests {
             blur: Some(1.0),
             varblur: None,
             illum_darkest: None,
+            contrast: None,
             jpeg: None,
             scenes: None,
         }];

@@ -285,7 +285,7 @@ pub fn run(dir: &Path) -> Result<(String, Vec<Figure>), String> {
     }
 
     // the other sets
-    md.push_str("\n## Blur, illumination, combined and projective sets\n\n| set | model | phase | GD | RANSAC | thesis (phase / GD / RANSAC) | phase ms (median) |\n|---|---|---|---|---|---|---|\n");
+    md.push_str("\n## Blur, illumination, contrast, combined and projective sets\n\n| set | model | phase | GD | RANSAC | thesis (phase / GD / RANSAC) | phase ms (median) |\n|---|---|---|---|---|---|---|\n");
     for set in &m.spec.sets {
         if set.name == "noise" {
             continue;

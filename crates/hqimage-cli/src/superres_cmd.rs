@@ -25,8 +25,8 @@
 //! `--cross-validate` chooses the map solver's regularisation weight per burst by
 //! cross-validation over the frames (`srrecon::map`, 3–12 times the time). Each
 //! frame's brightness relative to the reference is compensated by a smooth fitted
-//! gain field (`srrecon::illumination`; JSON `gain_range`) unless
-//! `--no-illumination` is given. Regions of a frame that the reconstruction does not
+//! gain field and a constant offset (`srrecon::illumination`; JSON `gain_range`,
+//! `offset`) unless `--no-illumination` is given. Regions of a frame that the reconstruction does not
 //! explain (a moving object) are left out of it pixel by pixel, whole frames that do
 //! not fit are down-weighted or dropped (`srrecon::FrameWeighting`; JSON
 //! `outlier_fraction`, `weight`, `dropped`, `reason`). On bursts sharp enough to
@@ -405,6 +405,7 @@ pub fn run(args: &SuperresArgs) -> CliResult<()> {
                     "reason": f.report.reason,
                     "blur_sigma_range": f.report.blur_sigma_range.map(|(lo, hi)| [lo, hi]),
                     "gain_range": f.report.gain_range.map(|(lo, hi)| [lo, hi]),
+                    "offset": f.report.offset,
                     "outlier_fraction": f.report.outlier_fraction,
                     "refinement": f.refinement.map(|r| serde_json::json!({
                         "accepted": r.accepted,

@@ -72,8 +72,11 @@ fn main() {
                                 "{scene:?} seed {seed} motion {k}: wrong with the second opinion, {e:.3} px"
                             );
                         }
-                        if e0.is_some_and(|e0| e0 > WRONG_PX) {
+                        if let Some(e0) = e0.filter(|&e0| e0 > WRONG_PX) {
                             wrong_without += 1;
+                            println!(
+                                "{scene:?} seed {seed} motion {k}: wrong without the second opinion, {e0:.3} px (with it {e:.3} px)"
+                            );
                         }
                     }
                 }

@@ -132,8 +132,9 @@ fn false_fits_get_a_second_opinion() {
     let dim = (SIDE, SIDE);
     let cases = [
         (Scene::Buildings, 5, -12.0, 0.97, -15.0, 18.0),
-        (Scene::Text, 0, -12.0, 0.97, -15.0, 18.0),
+        (Scene::Text, 9, -12.0, 0.97, -15.0, 18.0),
         (Scene::Buildings, 2, 4.0, 0.85, -30.0, 0.0),
+        (Scene::Text, 0, 4.0, 0.85, -30.0, 0.0),
     ];
     let mut wrong_without = 0;
     for (scene, seed, deg, scale, tx, ty) in cases {
@@ -159,7 +160,30 @@ fn false_fits_get_a_second_opinion() {
     }
     // the cases must still exercise the second opinion for the test to mean anything
     assert!(
-        wrong_without >= 2,
+        wrong_without >= 3,
         "only {wrong_without} of the cases fail without the second opinion"
     );
+}
+
+/// One image of the pair at a quarter of the other's contrast about a grey level
+/// other than black (an exposure above a black level, haze): the amplitudes differ
+/// fourfold everywhere, which eq 3.5's confidence alone reads as no agreement at any
+/// pixel. Either way round, the result is as accurate as at equal contrast.
+#[test]
+fn a_contrast_change_between_the_images_is_ignored() {
+    let truth = affine_about_centre(DIM, 2.0, 1.02, -0.02, 1.5, -2.5);
+    let (r, m) = pair(DIM, &truth, 7);
+    let (r, m) = (add_noise(&r, 1.0, 1), add_noise(&m, 1.0, 2));
+    let low = |img: &imaging::Image| img.mapv(|v| 150.0 + 0.25 * (v - 150.0));
+    let cfg = Config::new(Method::Phase, Model::Affine);
+    let equal = register(r.view(), m.view(), &cfg).unwrap();
+    let e_equal = eps_ms(&equal.transform, &truth, DIM);
+    for (name, a, b) in [("moving", r.clone(), low(&m)), ("reference", low(&r), m.clone())] {
+        let reg = register(a.view(), b.view(), &cfg).unwrap();
+        let e = eps_ms(&reg.transform, &truth, DIM);
+        assert!(
+            reg.converged && e < 0.03 && e < 3.0 * e_equal.max(0.005),
+            "{name} at a quarter of the contrast: eps_ms {e:.4} px (equal contrast {e_equal:.4})"
+        );
+    }
 }

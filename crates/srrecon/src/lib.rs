@@ -10,7 +10,7 @@
 //! with `F_k` the frame's motion (any planar [`imaging::geometry::Transform`], given in
 //! LR pixel coordinates as `x_k = H_k x_ref`), `B_k` the PSF ([`psf::Psf`]: Gaussian or
 //! box sensor averaging), `D_k` decimation by any factor > 1 (1.8 and 2.2 in the
-//! thesis) and `L_k` an optional gain field ([`illumination`]). The HR grid follows
+//! thesis) and `L_k` an optional gain field, with a constant offset per frame ([`illumination`]). The HR grid follows
 //! DESIGN.md: `round(S W) x round(S H)` pixels, HR centre `X` at `(X + 0.5)/S - 0.5` of
 //! the reference.
 //!

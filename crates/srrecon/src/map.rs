@@ -35,8 +35,10 @@
 //! λ = c_λ σ̂² / (S_α b̂),      μ = c_μ σ̂² / v̂,      ε = κ σ̂ / sqrt(a)
 //! ```
 //!
-//! with `a = Σ_k Σ_u W_k(u) / N` the data samples per HR pixel (`σ̂ / sqrt(a)` is the
-//! noise of a per-pixel average of the data, the size of noise-driven differences).
+//! with `a = Σ_k Σ_u W_k(u) g_k(u)² / N` the data samples per HR pixel, each counted
+//! with its frame's squared gain `g_k` (1 without illumination compensation): `σ̂ /
+//! sqrt(a)` is the noise of a per-pixel average of the data in the units of `x`, the
+//! size of noise-driven differences.
 //! Exact MAP would have `c = 1`; MAP estimates under such priors are far smoother
 //! than the images the prior describes (and `b̂`, `v̂` come from a blurred pilot), so
 //! the constants are below one: `c_λ` = [`AUTO_BTV`], `c_μ` = [`AUTO_SMOOTHNESS`],
@@ -618,10 +620,23 @@ fn solve(
 ) -> Result<(Image, SolveReport, f64)> {
     let (h, w) = system.operator.hr_dim();
     let n = (h * w) as f64;
+    // the data term's curvature per HR pixel: each sample counts with its gain squared
+    // (a frame at a third of the reference's contrast carries a ninth of the
+    // information about `x` per sample; a brighter one more)
     let total_weight: f64 = system
         .weights
         .iter()
-        .map(|w| w.iter().map(|&v| v as f64).sum::<f64>())
+        .enumerate()
+        .map(
+            |(k, w)| match system.operator.gain(k).filter(|g| g.dim() == w.dim()) {
+                Some(g) => w
+                    .iter()
+                    .zip(g)
+                    .map(|(&v, &g)| v as f64 * (g as f64).powi(2))
+                    .sum::<f64>(),
+                None => w.iter().map(|&v| v as f64).sum::<f64>(),
+            },
+        )
         .sum();
     let a = total_weight / n;
     if !(a.is_finite() && a > 0.0) {

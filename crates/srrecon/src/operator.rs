@@ -285,6 +285,11 @@ impl Operator {
         self.frames.get(k).map(|f| f.dim)
     }
 
+    /// The gain field of frame `k` (`None`: unit gain, or `k` out of range).
+    pub fn gain(&self, k: usize) -> Option<&Image> {
+        self.frames.get(k).and_then(|f| f.gain.as_ref())
+    }
+
     /// Replaces the gain field of frame `k` (`None` = unit gain).
     pub fn set_gain(&mut self, k: usize, gain: Option<Image>) -> Result<()> {
         let dim = self.frame_dim(k).ok_or(Error::InvalidParameter {

@@ -30,9 +30,10 @@ use crate::blur_field::{BlurFieldConfig, estimate_blur_fields, gaussian_sigma};
 use crate::error::{Error, Result};
 use crate::frames::hr_dim;
 use crate::frames::validate_frames;
-use crate::illumination::{IlluminationConfig, estimate_gain};
+use crate::illumination::{Illumination, IlluminationConfig, estimate_illumination};
 use crate::least_squares::{LeastSquaresConfig, SolveReport, least_squares};
-use crate::map::{CrossValidation, CrossValidationReport, MapConfig, map_from};
+use crate::map::{CrossValidation, CrossValidationReport, MapConfig, NoiseLevel, map_from};
+use crate::noise::estimate_noise;
 use crate::operator::{Operator, OperatorConfig};
 use crate::robust::{RobustConfig, robust};
 use crate::system::System;
@@ -136,12 +137,12 @@ pub struct ReconstructionConfig {
     pub operator: OperatorConfig,
     /// Reconstruction algorithm. Default: unregularised robust L1.
     pub solver: Solver,
-    /// Per-frame illumination compensation; `None` (default) = unit gains. A frame
-    /// whose gain field cannot be fitted keeps unit gain (its
-    /// [`FrameReport::gain_range`] is `None`). [`ReconstructionConfig::recommended`]
-    /// turns it on: on evenly lit bursts it changes the error by under 0.3 %, with
-    /// exposure flicker or uneven lighting it is what makes the frames agree
-    /// (`examples/illumination.rs`).
+    /// Per-frame illumination compensation (a gain field and an offset per frame);
+    /// `None` (default) = unit gains. A frame whose gain field cannot be fitted keeps
+    /// unit gain and no offset (its [`FrameReport::gain_range`] is `None`).
+    /// [`ReconstructionConfig::recommended`] turns it on: on evenly lit bursts it
+    /// changes the error by under 0.3 %, with exposure flicker, uneven lighting or a
+    /// contrast change it is what makes the frames agree (`examples/illumination.rs`).
     pub illumination: Option<IlluminationConfig>,
     /// Outlier-frame handling.
     pub weighting: FrameWeighting,
@@ -187,6 +188,9 @@ pub struct FrameReport {
     /// Range `(min, max)` of the estimated gain field, with illumination compensation
     /// (`None` for the reference and for a frame whose gain could not be fitted).
     pub gain_range: Option<(f32, f32)>,
+    /// Estimated offset (grey levels, [`IlluminationConfig::offset`]) removed from the
+    /// frame before the reconstruction: `None` where [`FrameReport::gain_range`] is.
+    pub offset: Option<f32>,
     /// Range `(min, max)` of the estimated blur field (sigma, HR pixels), with
     /// blur-field estimation ([`ReconstructionConfig::blur_field`]).
     pub blur_sigma_range: Option<(f32, f32)>,
@@ -366,7 +370,7 @@ pub fn reconstruct_with(
     // a frame whose gain cannot be fitted (too little overlap or texture) keeps unit
     // gain: one such frame must not stop the burst, and its residual still tells
     // the frame weighting whether it fits
-    let gains: Vec<Option<Image>> = match &config.illumination {
+    let illumination: Vec<Option<Illumination>> = match &config.illumination {
         None => vec![None; frames.len()],
         Some(icfg) => {
             icfg.validate()?;
@@ -378,10 +382,33 @@ pub fn reconstruct_with(
                         return None;
                     }
                     let rel = transforms[k].compose(&reference_inv);
-                    estimate_gain(frames[reference].view(), f.view(), &rel, icfg).ok()
+                    estimate_illumination(frames[reference].view(), f.view(), &rel, icfg).ok()
                 })
                 .collect()
         }
+    };
+    let offsets: Vec<Option<f32>> = illumination
+        .iter()
+        .map(|il| il.as_ref().map(|il| il.offset))
+        .collect();
+    let gains: Vec<Option<Image>> = illumination.into_iter().map(|il| il.map(|il| il.gain)).collect();
+    // the model is y_k - b_k = g_k ⊙ H_k x: frames with an offset enter with it removed
+    // (the frames as given stay `raw`: the noise estimate's clipping levels and the
+    // cross-validation window, which fits its own offsets, need them)
+    let raw = frames;
+    let shifted: Vec<Image>;
+    let frames: &[Image] = if offsets.iter().flatten().any(|&b| b != 0.0) {
+        shifted = frames
+            .iter()
+            .zip(&offsets)
+            .map(|(f, b)| match b {
+                Some(b) if *b != 0.0 => f.mapv(|v| v - b),
+                _ => f.clone(),
+            })
+            .collect();
+        &shifted
+    } else {
+        frames
     };
     let dims: Vec<_> = frames.iter().map(|f| f.dim()).collect();
     let mut op = Operator::new(
@@ -427,6 +454,7 @@ pub fn reconstruct_with(
                 overlap,
                 residual_rms: f64::NAN,
                 gain_range: gains[k].as_ref().map(value_range),
+                offset: offsets[k],
                 blur_sigma_range: None,
                 outlier_fraction: 0.0,
             }
@@ -457,11 +485,16 @@ pub fn reconstruct_with(
         match solver {
             Solver::LeastSquares(c) => least_squares(&system, x0.view(), c),
             Solver::Robust(c) => robust(&system, x0.view(), c),
-            Solver::Map(c) => map_from(&system, x0.view(), start, c),
+            Solver::Map(c) => map_from(
+                &system,
+                x0.view(),
+                start,
+                &noise_of_raw_frames(c, raw, frames, &weights)?,
+            ),
         }
     };
     let windowed =
-        windowed_cross_validation(frames, transforms, reference, x0.view(), inputs, config, &reports)?;
+        windowed_cross_validation(raw, transforms, reference, x0.view(), inputs, config, &reports)?;
     let first = windowed.as_ref().map_or(config.solver, |(s, _)| *s);
     let (mut x, mut report) = solve(&op, &supports, &reports, &first, inputs.start)?;
     let mut passes = 1;
@@ -798,6 +831,35 @@ fn windowed_cross_validation(
         return Ok(None);
     };
     Ok(Some((Solver::Map(m.with_btv_constant(chosen)), report)))
+}
+
+/// `config` with the noise level estimated from the frames as given (`raw`) when the
+/// solver would estimate it from frames with their offsets removed (`frames`): the
+/// estimator leaves out windows at the clipping levels of the frames as captured,
+/// which a shifted frame no longer shows where they are. The same frames as the
+/// solver's own estimate: those with data weight.
+fn noise_of_raw_frames(
+    config: &MapConfig,
+    raw: &[Image],
+    frames: &[Image],
+    weights: &[Array2<f32>],
+) -> Result<MapConfig> {
+    let NoiseLevel::Estimate(noise) = config.noise else {
+        return Ok(*config);
+    };
+    if std::ptr::eq(raw, frames) {
+        return Ok(*config);
+    }
+    let used: Vec<&Image> = raw
+        .iter()
+        .zip(weights)
+        .filter(|(_, w)| w.iter().any(|&v| v > 0.0))
+        .map(|(f, _)| f)
+        .collect();
+    Ok(MapConfig {
+        noise: NoiseLevel::Known(estimate_noise(&used, &noise)?.sigma),
+        ..*config
+    })
 }
 
 /// `(min, max)` of an image's values.

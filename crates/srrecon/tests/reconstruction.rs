@@ -190,6 +190,66 @@ fn illumination_compensation_removes_per_frame_gains() {
     );
 }
 
+/// Frames at a third of the others' contrast about a grey level other than black (an
+/// exposure above a black level, haze): `a y + (1 - a) p` is a gain with an offset,
+/// which a gain field alone cannot describe. With the offset fitted, such a frame
+/// is used, not dropped, and a reference at that contrast gives the burst's
+/// reconstruction in its own photometry.
+#[test]
+fn frames_of_another_contrast_enter_with_an_offset() {
+    let lr = (48, 48);
+    let b = burst(lr, 1.8, 6, Psf::Gaussian { sigma: 1.0 }, 35);
+    let frames = add_noise_to_burst(&b.frames, 1.0, 36);
+    let (a, p) = (1.0f32 / 3.0, 180.0f32);
+    let low = |f: &Image| f.mapv(|v| p + a * (v - p));
+    let cfg = ReconstructionConfig {
+        operator: b.cfg,
+        ..ReconstructionConfig::recommended()
+    };
+    let equal = reconstruct(&frames, &b.transforms, 0, &cfg).unwrap();
+    let e_equal = rmse_inner(&equal.image, &b.hr, MARGIN);
+    // frame 3 at a third of the contrast
+    let mut one_low = frames.clone();
+    one_low[3] = low(&one_low[3]);
+    let out = reconstruct(&one_low, &b.transforms, 0, &cfg).unwrap();
+    let e_one = rmse_inner(&out.image, &b.hr, MARGIN);
+    let f3 = &out.frames[3];
+    assert!(!f3.dropped && f3.weight > 0.99, "{f3:?}");
+    let want = p * (1.0 - a);
+    assert!(
+        f3.offset.is_some_and(|o| (o - want).abs() < 3.0),
+        "offset {:?}, want {want}",
+        f3.offset
+    );
+    assert!(
+        e_one < e_equal * 1.1,
+        "one frame at a third: {e_one:.3} against {e_equal:.3}"
+    );
+    // the gain field alone cannot describe it: the frame is dropped or down-weighted
+    let gain_only = ReconstructionConfig {
+        illumination: Some(srrecon::illumination::IlluminationConfig {
+            offset: false,
+            ..Default::default()
+        }),
+        ..cfg
+    };
+    let out = reconstruct(&one_low, &b.transforms, 0, &gain_only).unwrap();
+    assert!(out.frames[3].weight < 0.5, "{:?}", out.frames[3]);
+    // the reference at a third: the result is the truth in the reference's photometry
+    let mut ref_low = frames.clone();
+    ref_low[0] = low(&ref_low[0]);
+    let out = reconstruct(&ref_low, &b.transforms, 0, &cfg).unwrap();
+    let back = out.image.mapv(|v| p + (v - p) / a);
+    let e_ref = rmse_inner(&back, &b.hr, MARGIN);
+    eprintln!("equal contrast {e_equal:.3}, one frame at a third {e_one:.3}, the reference {e_ref:.3}");
+    assert!(out.frames.iter().all(|f| !f.dropped), "{:?}", out.frames);
+    // the reference's own noise is three times larger relative to its contrast
+    assert!(
+        e_ref < e_equal * 1.3,
+        "reference at a third: {e_ref:.3} against {e_equal:.3}"
+    );
+}
+
 #[test]
 fn a_frame_whose_gain_cannot_be_fitted_keeps_unit_gain() {
     let lr = (48, 48);

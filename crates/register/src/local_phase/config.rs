@@ -92,9 +92,12 @@ pub struct PhaseConfig {
     /// capture range of the highest frequencies.
     pub fine_start_stage: usize,
     /// A response below this fraction of the filter's RMS response is rejected
-    /// (default 0.15).
+    /// (default 0.15; the warped response is compared after dividing out the
+    /// overlap's contrast ratio).
     pub min_amplitude: f64,
-    /// Confidence (eq 3.5) below which a response is rejected (default 0.5).
+    /// Confidence (eq 3.5) below which a response is rejected (default 0.5), with the
+    /// warped amplitude divided by the overlap's contrast ratio of the filter (module
+    /// docs, *Illumination*).
     pub min_confidence: f64,
     /// `|Δφ|` above this is treated as a possible phase wrap and rejected, radians
     /// (default 2.4).
@@ -131,7 +134,7 @@ pub struct PhaseConfig {
     /// scale beyond the translation correlation's reach) leaves the images largely
     /// unrelated. The registration tables of `cargo xtask tables` are unchanged by
     /// it; on 360 rotated and scaled views of procedural scenes
-    /// (`cargo run --release -p register --example false_fits`) it turns 16 silent
+    /// (`cargo run --release -p register --example false_fits`) it turns 14 silent
     /// wrong answers into 0.
     pub second_opinion_correlation: f64,
     /// Standard deviation (pixels of each level) of the local mean each image is

@@ -11,7 +11,7 @@ use crate::motion::{Frame, apply_increment};
 
 use super::PhaseConfig;
 use super::fit::fit_increment;
-use super::observe::{observe, prepare_stage};
+use super::observe::{ObserveScratch, observe, prepare_stage};
 
 /// An update larger than this fraction of the previous one halves the step.
 const NON_CONTRACTION: f64 = 0.8;
@@ -54,6 +54,7 @@ pub(super) fn solve_level(
     let mut obs = Vec::new();
     let mut mult = Vec::new();
     let mut scratch = Vec::new();
+    let mut observe_scratch = ObserveScratch::default();
     let mut out = LevelOutcome {
         h,
         iterations: 0,
@@ -67,6 +68,7 @@ pub(super) fn solve_level(
     for (si, freqs) in cfg.stages.iter().enumerate().skip(first_stage.min(n_stages - 1)) {
         let last_stage = si + 1 == n_stages;
         let st = prepare_stage(reference, freqs, cfg)?;
+        observe_scratch.new_stage();
         // the warped responses on the grid rows only (row i = image row i * stride)
         let buf_dim = (dim.0.div_ceil(st.grid.stride), dim.1);
         let mut buf: Vec<Array2<Complex32>> = (0..st.info.len()).map(|_| Array2::zeros(buf_dim)).collect();
@@ -84,7 +86,17 @@ pub(super) fn solve_level(
             // only the grid rows are read (grid rows are multiples of the stride)
             st.bank
                 .filter_rows_into(warped.view(), st.grid.stride, &mut buf)?;
-            observe(&st, &buf, &h, moving.dim(), &frame, model, cfg, &mut obs);
+            observe(
+                &st,
+                &buf,
+                &h,
+                moving.dim(),
+                &frame,
+                model,
+                cfg,
+                &mut observe_scratch,
+                &mut obs,
+            );
             let points = (dim.0 * dim.1) as f64 / (st.grid.stride * st.grid.stride) as f64;
             let min_used = (cfg.min_used_fraction * points).max(model.dof() as f64 * 4.0);
             if (obs.len() as f64) < min_used {

@@ -30,7 +30,9 @@
 //!      measured at that pixel;
 //!    - a filter is rejected at a pixel if either amplitude is below
 //!      [`PhaseConfig::min_amplitude`] times that filter's RMS response, if `r_k` is
-//!      below [`PhaseConfig::min_confidence`], if `|Δφ_k|` exceeds
+//!      below [`PhaseConfig::min_confidence`] (both tests with the warped amplitude
+//!      divided by the filter's contrast ratio over the overlap, see *Illumination*
+//!      below), if `|Δφ_k|` exceeds
 //!      [`PhaseConfig::max_phase`] (a possible phase wrap) or if the local frequency
 //!      leaves the filter's band (a phase singularity); pixels without any accepted
 //!      filter, and pixels whose filter support reaches the image border or the part
@@ -63,7 +65,19 @@
 //! ignores a locally constant gain (section 3.6.3). Beyond the thesis, each image is
 //! first divided by its own local mean ([`PhaseConfig::illumination_sigma`]), which
 //! cancels any smooth gain field to first order, so that confidence (an amplitude
-//! ratio) and the noise weights are not distorted by the gain either.
+//! ratio) and the noise weights are not distorted by the gain either. A change of
+//! contrast the local mean does not carry — an offset with it (`a I + b`: exposure
+//! above a black level, haze), or a different blur — still scales every amplitude of
+//! a filter by the same factor `ρ_k`; it is measured per filter and stage as the
+//! median ratio of the warped to the reference amplitude over the overlap, and the
+//! confidence and amplitude tests compare `|s_w| / ρ_k` with `|s_r|`. Eq 3.5 as the
+//! thesis states it rejects a pixel whenever the two amplitudes differ by more than
+//! `1 / min_confidence`, so a global contrast difference of that size rejects
+//! nearly all of them: on the `contrast` set of `cargo xtask tables` (one image of
+//! each pair at 0.2–0.5 of the other's contrast) the plain test failed 12 of the 40
+//! pairs and gave a median error of 0.09 px on the rest (a build without `ρ_k`);
+//! with it none fails and the median is 0.0087 px, the `noise` set's at σ 3–4
+//! (`docs/results/registration.md`; noise σ 1 at a fifth to half the contrast).
 
 mod config;
 mod fit;

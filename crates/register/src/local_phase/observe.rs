@@ -278,8 +278,11 @@ struct FilterRow<'a> {
     sw: &'a [Complex32],
     /// Local frequency on the grid row.
     freq: &'a [[f32; 2]],
-    /// Squared amplitude threshold.
+    /// Squared amplitude threshold of the reference response.
     th2: f32,
+    /// Squared contrast of the warped response relative to the reference's
+    /// ([`contrast_ratios`]).
+    rho2: f32,
     info: FilterInfo,
     group: usize,
 }
@@ -289,6 +292,119 @@ struct FilterRow<'a> {
 #[inline]
 fn round_small(v: f32) -> f32 {
     ((v.abs() + 0.5) as i32 as f32).copysign(v)
+}
+
+/// Fewest grid points whose amplitude ratio [`contrast_ratios`] reads; with fewer the
+/// ratio is taken as one.
+const MIN_RATIO_POINTS: usize = 16;
+
+/// The overlap of one iteration: grid point `(x, y)` of the reference counts if its
+/// image `H (x, y)` keeps the filter support inside the moving image.
+struct Overlap<'a> {
+    h: &'a Transform,
+    margin: f64,
+    mw: f64,
+    mh: f64,
+}
+
+impl Overlap<'_> {
+    fn new<'a>(h: &'a Transform, radius: usize, mov_dim: (usize, usize)) -> Overlap<'a> {
+        // keep the filter support inside the reference and the warped support inside
+        // the moving image
+        let margin = radius as f64 + 2.0;
+        Overlap {
+            h,
+            margin,
+            mw: mov_dim.1 as f64 - 1.0 - margin,
+            mh: mov_dim.0 as f64 - 1.0 - margin,
+        }
+    }
+
+    #[inline]
+    fn contains(&self, x: usize, y: usize) -> bool {
+        match self.h.try_apply(x as f64, y as f64) {
+            Some((u, v)) => u >= self.margin && v >= self.margin && u <= self.mw && v <= self.mh,
+            None => false,
+        }
+    }
+}
+
+/// Per filter, the squared contrast of the warped response relative to the
+/// reference's, `ρ_k² = median |s_w|² / |s_r|²` over the overlap's grid points where
+/// the reference response is above its threshold, written into `scratch.rho2`.
+///
+/// Images related by an affine intensity change `a I + b` (exposure, contrast,
+/// haze) have `|s_w| = |a| |s_r|` for the zero-mean filters, and a difference of
+/// blur scales each frequency's amplitude by the ratio of the transfer functions.
+/// The confidence test (eq 3.5) and the warped amplitude threshold compare
+/// amplitudes after dividing out `ρ_k`, so they reject what differs locally
+/// (occlusion, noise, phase singularities), not a difference of contrast the whole
+/// overlap shares. The median ignores locally differing parts up to half the
+/// overlap; images of equal contrast give `ρ_k ≈ 1`. The ratio is a property of the
+/// pair, not of the alignment (unaligned texture of the same statistics gives the
+/// same median), so it is measured once per stage, at its first iteration.
+fn contrast_ratios(
+    st: &StageRef,
+    warped: &[Array2<Complex32>],
+    overlap: &Overlap<'_>,
+    scratch: &mut ObserveScratch,
+) {
+    let grid = st.grid;
+    let n_f = st.resp.len().min(warped.len());
+    scratch.ratios.resize_with(n_f, Vec::new);
+    for r in &mut scratch.ratios {
+        r.clear();
+    }
+    let th2: Vec<f32> = (0..n_f)
+        .map(|k| st.thresh.get(k).map_or(0.0, |t| t * t))
+        .collect();
+    for j in 0..grid.ny {
+        let y = grid.pixel(j);
+        for i in 0..grid.nx {
+            let x = grid.pixel(i);
+            if !overlap.contains(x, y) {
+                continue;
+            }
+            for (k, ((sr, sw), out)) in st.resp.iter().zip(warped).zip(&mut scratch.ratios).enumerate() {
+                let (Some(r), Some(w), Some(&t2)) =
+                    (sr.get([y, x]), sw.get([y / grid.stride, x]), th2.get(k))
+                else {
+                    continue;
+                };
+                let ar2 = r.norm_sqr();
+                if ar2 > t2 && ar2 > 0.0 {
+                    out.push(w.norm_sqr() / ar2);
+                }
+            }
+        }
+    }
+    scratch.rho2.clear();
+    for r in &mut scratch.ratios {
+        let rho = if r.len() < MIN_RATIO_POINTS {
+            1.0
+        } else {
+            let mid = r.len() / 2;
+            *r.select_nth_unstable_by(mid, f32::total_cmp).1
+        };
+        scratch
+            .rho2
+            .push(if rho.is_finite() && rho > 0.0 { rho } else { 1.0 });
+    }
+}
+
+/// Reusable buffers of [`observe`], and the contrast ratios of the current stage.
+#[derive(Default)]
+pub(super) struct ObserveScratch {
+    ratios: Vec<Vec<f32>>,
+    rho2: Vec<f32>,
+}
+
+impl ObserveScratch {
+    /// Forgets the contrast ratios: the next [`observe`] measures them again (at the
+    /// start of a stage, whose filters differ).
+    pub(super) fn new_stage(&mut self) {
+        self.rho2.clear();
+    }
 }
 
 /// Builds the constraints of one iteration into `obs` (cleared first).
@@ -301,15 +417,16 @@ pub(super) fn observe(
     frame: &Frame,
     model: Model,
     cfg: &PhaseConfig,
+    scratch: &mut ObserveScratch,
     obs: &mut Vec<Obs>,
 ) {
     let sc = frame.s as f32;
-    let r = st.radius;
     let grid = st.grid;
-    // keep the filter support inside the reference and the warped support inside
-    // the moving image
-    let margin = r as f64 + 2.0;
-    let (mw, mh) = (mov_dim.1 as f64 - 1.0 - margin, mov_dim.0 as f64 - 1.0 - margin);
+    let overlap = Overlap::new(h, st.radius, mov_dim);
+    if scratch.rho2.len() != st.info.len() {
+        contrast_ratios(st, warped, &overlap, scratch);
+    }
+    let rho2 = &scratch.rho2;
     let band = cfg.band as f32;
     let max_phase = cfg.max_phase as f32;
     let min_conf2 = (cfg.min_confidence * cfg.min_confidence) as f32;
@@ -329,6 +446,7 @@ pub(super) fn observe(
                         sw: warped.get(k)?.row(y / grid.stride).to_slice()?,
                         freq: st.freq.get(k)?.row(j).to_slice()?,
                         th2: st.thresh.get(k)? * st.thresh.get(k)?,
+                        rho2: *rho2.get(k)?,
                         info: *st.info.get(k)?,
                         group: *st.group.get(k)?,
                     })
@@ -362,10 +480,7 @@ pub(super) fn observe(
             arg_into(&scr.re, &scr.im, &mut scr.dphi);
             for i in 0..grid.nx {
                 let x = grid.pixel(i);
-                let Some((u, v)) = h.try_apply(x as f64, y as f64) else {
-                    continue;
-                };
-                if !(u >= margin && v >= margin && u <= mw && v <= mh) {
+                if !overlap.contains(x, y) {
                     continue;
                 }
                 // running shift estimate per direction, for unwrapping the higher
@@ -386,9 +501,12 @@ pub(super) fn observe(
                     ) else {
                         continue;
                     };
-                    // squared amplitudes: the tests and the weight need no roots
+                    // squared amplitudes: the tests and the weight need no roots;
+                    // the tests compare the warped amplitude with the overlap's
+                    // contrast divided out
                     let th2 = fr.th2;
-                    let (lo2, hi2) = if ar2 <= aw2 { (ar2, aw2) } else { (aw2, ar2) };
+                    let awn2 = aw2 / fr.rho2;
+                    let (lo2, hi2) = if ar2 <= awn2 { (ar2, awn2) } else { (awn2, ar2) };
                     // local frequency along the filter direction
                     let om = fx * fr.info.ux + fy * fr.info.uy;
                     let w0 = fr.info.omega;
@@ -401,16 +519,18 @@ pub(super) fn observe(
                     } else {
                         dphi.abs() <= max_phase
                     };
-                    // amplitudes above threshold; confidence r = min(|s_r|/|s_w|,
-                    // |s_w|/|s_r|) compared squared; local frequency within the band
+                    // amplitudes above threshold; confidence r = min(|s_r|/|s_w'|,
+                    // |s_w'|/|s_r|) with s_w' = s_w / ρ, compared squared; local
+                    // frequency within the band
                     let ok = (ar2 > th2)
-                        & (aw2 > th2)
+                        & (awn2 > th2)
                         & (lo2 >= min_conf2 * hi2)
                         & (om > (1.0 - band) * w0)
                         & (om < (1.0 + band) * w0)
                         & phase_ok;
-                    // r |s_r| |s_w| = min(|s_r|², |s_w|²)
-                    let wgt = if ok { lo2 } else { 0.0 };
+                    // the inverse variance of Δφ under white noise, as in eq 3.5's
+                    // weight r |s_r| |s_w| = min(|s_r|², |s_w|²): the raw amplitudes
+                    let wgt = if ok { ar2.min(aw2) } else { 0.0 };
                     // shift along the filter direction (times ω² w), for the next filter
                     acc_d[g] += wgt * om * dphi;
                     acc_w[g] += wgt * om * om;
