@@ -35,6 +35,11 @@ pub struct TransformRanges {
     pub shift: f64,
     /// Perspective terms h20, h21 up to +- this (1/px), projective model only.
     pub perspective: f64,
+    /// Affine and projective models: the y scale is the x scale times a factor
+    /// log-uniform in `[1/aspect, aspect]` (>= 1), instead of drawn from `scale`
+    /// independently: a large scale change with a mild anisotropy.
+    #[serde(default)]
+    pub aspect: Option<f64>,
 }
 
 /// One data set of the spec.
@@ -69,6 +74,9 @@ pub struct SetSpec {
     /// Scenes of this set, instead of the spec's.
     #[serde(default)]
     pub scenes: Option<Vec<String>>,
+    /// Transform ranges of this set, instead of the spec's.
+    #[serde(default)]
+    pub transform: Option<TransformRanges>,
 }
 
 /// The whole registration spec (`datasets/registration.toml`).
@@ -178,10 +186,11 @@ fn sample_transform(
             [[k * cos, -k * sin, tx], [k * sin, k * cos, ty], [0.0, 0.0, 1.0]]
         }
         Model::Affine | Model::Projective => {
-            let (sx, sy) = (
-                s.uniform(r.scale[0], r.scale[1]),
-                s.uniform(r.scale[0], r.scale[1]),
-            );
+            let sx = s.uniform(r.scale[0], r.scale[1]);
+            let sy = match r.aspect {
+                Some(a) => sx * s.symmetric(a.ln()).exp(),
+                None => s.uniform(r.scale[0], r.scale[1]),
+            };
             let sh = s.symmetric(r.shear);
             // R(angle) * diag(sx, sy) * [[1, sh], [0, 1]]
             let a = [
@@ -305,7 +314,8 @@ fn make_pair(spec: &RegistrationSpec, job: Job, out: &Path) -> Result<PairRecord
     let scene = scene_by_name(scene_name)?;
     let scene_seed = s.next_u64() >> 16;
     let (cx, cy) = ((spec.cols as f64 - 1.0) / 2.0, (spec.rows as f64 - 1.0) / 2.0);
-    let h = sample_transform(model, &spec.transform, cx, cy, &mut s)?;
+    let ranges = set.transform.as_ref().unwrap_or(&spec.transform);
+    let h = sample_transform(model, ranges, cx, cy, &mut s)?;
     // the scene extends beyond the reference view so that the moving view has real
     // content everywhere: render just the extent that H^-1 maps the view onto
     let ss = spec.supersample;
@@ -477,6 +487,7 @@ mod tests {
             contrast: None,
             jpeg: None,
             scenes: None,
+            transform: None,
         }];
         let base = std::env::temp_dir().join(format!("hqimage-datasets-geom-{}", std::process::id()));
         let m = generate_registration(&spec, &base).unwrap();

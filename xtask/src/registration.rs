@@ -138,6 +138,10 @@ fn thesis_set(set: &str) -> Option<[f64; 3]> {
 }
 
 fn cell(s: &Stats) -> String {
+    // a method the set's model does not run (RANSAC on similarity pairs)
+    if s.n == 0 {
+        return "–".into();
+    }
     let mut c = format!("{:.4} / {:.4}", s.median, s.mean);
     if s.failures > 0 {
         c.push_str(&format!(" ({} fail)", s.failures));
@@ -285,7 +289,7 @@ pub fn run(dir: &Path) -> Result<(String, Vec<Figure>), String> {
     }
 
     // the other sets
-    md.push_str("\n## Blur, illumination, contrast, combined and projective sets\n\n| set | model | phase | GD | RANSAC | thesis (phase / GD / RANSAC) | phase ms (median) |\n|---|---|---|---|---|---|---|\n");
+    md.push_str("\n## Blur, illumination, contrast, combined, projective and large-motion sets\n\n| set | model | phase | GD | RANSAC | thesis (phase / GD / RANSAC) | phase ms (median) |\n|---|---|---|---|---|---|---|\n");
     for set in &m.spec.sets {
         if set.name == "noise" {
             continue;

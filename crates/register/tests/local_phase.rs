@@ -124,12 +124,8 @@ fn periodic_texture_is_refused_as_ambiguous() {
 /// fit, so the runs from the other initialisations are consulted and win.
 #[test]
 fn false_fits_get_a_second_opinion() {
-    use imaging::scenes::{Scene, render};
-    use imaging::warp::{WarpOptions, warp};
-    const SIDE: usize = 256;
-    // the scene around the crop, px: real content where the reference does not reach
-    const PAD: usize = 128;
-    let dim = (SIDE, SIDE);
+    use imaging::scenes::Scene;
+    let dim = (256, 256);
     let cases = [
         (Scene::Buildings, 5, -12.0, 0.97, -15.0, 18.0),
         (Scene::Text, 9, -12.0, 0.97, -15.0, 18.0),
@@ -138,14 +134,8 @@ fn false_fits_get_a_second_opinion() {
     ];
     let mut wrong_without = 0;
     for (scene, seed, deg, scale, tx, ty) in cases {
-        let big = render(scene, (SIDE + 2 * PAD, SIDE + 2 * PAD), seed).unwrap();
         let truth = affine_about_centre(dim, deg, scale, 0.0, tx, ty).generalised_to(Model::Similarity);
-        let crop = Transform::translation(PAD as f64, PAD as f64);
-        let opts = WarpOptions::default();
-        let reference = warp(big.view(), &crop, dim, &opts).unwrap().image;
-        let moving = warp(big.view(), &crop.compose(&truth.inverse().unwrap()), dim, &opts)
-            .unwrap()
-            .image;
+        let (reference, moving) = views_of_one_scene(scene, seed, dim, &truth);
         let cfg = Config::new(Method::Phase, Model::Similarity);
         let got = register(reference.view(), moving.view(), &cfg).unwrap();
         let e = eps_ms(&got.transform, &truth, dim);
@@ -186,4 +176,68 @@ fn a_contrast_change_between_the_images_is_ignored() {
             "{name} at a quarter of the contrast: eps_ms {e:.4} px (equal contrast {e_equal:.4})"
         );
     }
+}
+
+/// The reference and the moving image cut from one larger scene (real content where
+/// the reference does not reach, as in a photograph), `x_mov = truth x_ref`.
+fn views_of_one_scene(
+    scene: imaging::scenes::Scene,
+    seed: u64,
+    dim: (usize, usize),
+    truth: &Transform,
+) -> (imaging::Image, imaging::Image) {
+    use imaging::warp::{WarpOptions, warp};
+    let pad = dim.0.max(dim.1) / 2;
+    let big = imaging::scenes::render(scene, (dim.0 + 2 * pad, dim.1 + 2 * pad), seed).unwrap();
+    let crop = Transform::translation(pad as f64, pad as f64);
+    let opts = WarpOptions::default();
+    let reference = warp(big.view(), &crop, dim, &opts).unwrap().image;
+    let moving = warp(big.view(), &crop.compose(&truth.inverse().unwrap()), dim, &opts)
+        .unwrap()
+        .image;
+    (reference, moving)
+}
+
+/// Shifts of 35–45 % of the image side (half the area overlapping), which phase
+/// correlation finds with a clear peak: they seed the iterations, where a cap of a
+/// quarter of the side used to send them back to the identity and fail.
+#[test]
+fn a_shift_of_four_tenths_of_the_image_is_found() {
+    use imaging::scenes::Scene;
+    let dim = (256, 256);
+    for (scene, truth) in [
+        (
+            Scene::Buildings,
+            affine_about_centre(dim, 1.0, 1.01, 0.0, 90.4, 60.3),
+        ),
+        (
+            Scene::Text,
+            affine_about_centre(dim, -1.0, 0.99, 0.0, -0.6, -115.2),
+        ),
+    ] {
+        let (r, m) = views_of_one_scene(scene, 3, dim, &truth);
+        let reg = register(r.view(), m.view(), &Config::new(Method::Phase, Model::Affine)).unwrap();
+        let e = eps_ms(&reg.transform, &truth, dim);
+        assert!(reg.converged && e < 0.02, "{scene:?}: eps_ms {e:.4} px");
+    }
+}
+
+/// A rotation of 15° with a shift of a third of the image: the translation correlation
+/// is too weak to seed the iterations, and the overlap changes the magnitude spectrum
+/// enough that Fourier–Mellin misreads the rotation; the feature initialisation, the
+/// last retry, starts them within reach.
+#[test]
+fn a_rotation_with_a_large_shift_is_found_from_features() {
+    use imaging::scenes::Scene;
+    let dim = (256, 256);
+    let truth =
+        Transform::translation(80.0, -50.0).compose(&affine_about_centre(dim, 15.0, 1.0, 0.0, 0.0, 0.0));
+    let (r, m) = views_of_one_scene(Scene::Text, 1, dim, &truth);
+    let reg = register(r.view(), m.view(), &Config::new(Method::Phase, Model::Affine)).unwrap();
+    let e = eps_ms(&reg.transform, &truth, dim);
+    assert!(reg.converged && e < 0.02, "eps_ms {e:.4} px");
+    let mut from_features = Config::new(Method::Phase, Model::Affine);
+    from_features.phase.init = Init::Features;
+    let reg = register(r.view(), m.view(), &from_features).unwrap();
+    assert!(eps_ms(&reg.transform, &truth, dim) < 0.02);
 }

@@ -12,6 +12,11 @@ pub enum Init {
     PhaseCorrelation,
     /// Fourier–Mellin on the coarsest level (rotation, scale and translation).
     FourierMellin,
+    /// Corner features matched by RANSAC ([`crate::ransac`], the model's own class) on
+    /// the initialisation level: the last retry, for motions that defeat both
+    /// spectra — a rotation with a shift large enough that the overlap changes the
+    /// magnitude spectrum Fourier–Mellin reads the rotation from.
+    Features,
 }
 
 /// How local shifts are obtained from the filters (section 3.5.1).

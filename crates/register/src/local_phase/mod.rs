@@ -54,7 +54,8 @@
 //! Safeguards (never a silent wrong answer): a coarse level without usable texture is
 //! skipped; a level whose iterations wander beyond any capture range is discarded; a
 //! result with less than [`PhaseConfig::min_overlap`] overlap or an absurd scale is an
-//! error; a failed run is retried from the other initialisations, and a converged one
+//! error; a failed run is retried from the other initialisations (the last of them
+//! corner features matched by RANSAC, [`Init::Features`]), and a converged one
 //! under which the images do not match (correlation below
 //! [`PhaseConfig::second_opinion_correlation`]) is compared with runs from them, the
 //! best-correlated fit winning; periodic texture,
@@ -99,9 +100,9 @@ use illumination::normalise_illumination;
 use level::solve_level;
 
 /// Step 1: the coarse initial estimate, computed on `reference`/`moving` (a pyramid
-/// level). A weak correlation peak or an implausibly large shift (more than a quarter
-/// of the smaller side) falls back to the identity rather than seeding the iteration
-/// with noise.
+/// level). A weak correlation peak or an implausibly large shift (more than half the
+/// smaller side, which a correlation cannot tell from the opposite shift) falls back
+/// to the identity rather than seeding the iteration with noise.
 fn initialise(
     reference: ArrayView2<'_, f32>,
     moving: ArrayView2<'_, f32>,
@@ -128,6 +129,11 @@ fn initialise(
             };
             crate::fmt::register_similarity(reference, moving, &fmt).ok()
         }
+        // a consensus of point matches has no correlation peak; RANSAC's own inlier
+        // test stands for the peak test
+        Init::Features => crate::ransac::register_ransac(reference, moving, model, &cfg.ransac)
+            .ok()
+            .map(|r| (r.transform, 1.0)),
     };
     let t = match found {
         Some((t, peak)) if peak >= min_peak => {
@@ -169,8 +175,10 @@ fn aligned_correlation(
 }
 
 /// Largest initial shift accepted from the coarse initialisation, as a fraction of
-/// the smaller image side.
-const MAX_INIT_SHIFT: f64 = 0.25;
+/// the smaller image side: half, where a circular correlation's shift wraps. (A
+/// quarter, as before, sent shifts of 0.25–0.45 of the side with a clear peak back to
+/// the identity and failed; the peak test guards against noise.)
+const MAX_INIT_SHIFT: f64 = 0.5;
 
 /// Largest side of the image the periodicity check runs on, pixels. A repeat that
 /// can mislead the registration is one the coarse pyramid levels see, where the
@@ -253,8 +261,9 @@ fn plausible(h: &Transform, (rows, cols): (usize, usize), min_overlap: f64) -> R
 ///
 /// If the configured initialisation leads to a failure (non-convergence, an
 /// implausible estimate or too little texture on the way), the registration is
-/// retried from the other initialisations (Fourier–Mellin, then the identity) before
-/// the first error is returned. Fine periodic texture, for example, can defeat phase
+/// retried from the other initialisations (Fourier–Mellin, phase correlation, the
+/// identity, then corner features matched by RANSAC) before the first error is
+/// returned. Fine periodic texture, for example, can defeat phase
 /// correlation on a coarse level while the log-polar spectrum still fixes rotation
 /// and scale.
 pub fn register_phase(
@@ -271,14 +280,19 @@ pub fn register_phase(
     };
     // the initialisations a retry or a second opinion runs from, in order
     let others = || {
-        [Init::FourierMellin, Init::PhaseCorrelation, Init::Identity]
-            .into_iter()
-            .filter(|&init| init != cfg.phase.init)
-            .map(|init| {
-                let mut c = cfg.clone();
-                c.phase.init = init;
-                c
-            })
+        [
+            Init::FourierMellin,
+            Init::PhaseCorrelation,
+            Init::Identity,
+            Init::Features,
+        ]
+        .into_iter()
+        .filter(|&init| init != cfg.phase.init)
+        .map(|init| {
+            let mut c = cfg.clone();
+            c.phase.init = init;
+            c
+        })
     };
     match first {
         // A fit under which the images do not match can be a false one that the
