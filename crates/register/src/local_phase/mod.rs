@@ -1,7 +1,13 @@
 //! Local-phase registration: Algorithm 1 of the thesis (sections 3.5.1–3.5.3).
 //!
-//! 1. **Coarse initialisation** ([`Init`]): sub-pixel phase correlation (translation)
-//!    or Fourier–Mellin (similarity) on the coarsest pyramid level, or the identity.
+//! 1. **Coarse initialisation** ([`Init`]): sub-pixel phase correlation (translation),
+//!    Fourier–Mellin (similarity) or corner features with RANSAC on a coarse pyramid
+//!    level ([`PhaseConfig::init_max_side`]), or the identity. It runs on the images
+//!    divided by their local mean (as the filters see them) and, when it finds nothing
+//!    there, on the images as given: on the `large` registration set of `cargo xtask
+//!    tables` (any rotation, shifts up to a quarter of the side) the normalised images
+//!    alone left Fourier–Mellin without a peak on 3 of the 20 affine pairs, the images
+//!    as given on 1.
 //! 2. **Repeat**, coarse to fine over an image pyramid:
 //!    - warp the moving image into the reference frame with the current estimate,
 //!      `w(x) = moving(H x)` (bicubic);
@@ -99,16 +105,41 @@ use crate::pyramid::{Pyramid, from_level, level_count, to_level};
 use illumination::normalise_illumination;
 use level::solve_level;
 
-/// Step 1: the coarse initial estimate, computed on `reference`/`moving` (a pyramid
-/// level). A weak correlation peak or an implausibly large shift (more than half the
-/// smaller side, which a correlation cannot tell from the opposite shift) falls back
-/// to the identity rather than seeding the iteration with noise.
+/// Step 1: the coarse initial estimate on the initialisation level `level` of the
+/// pyramids, of the images as the filters see them (`normalised`: divided by their
+/// local mean) or, failing that, of the images as given (`raw`, reduced to that level:
+/// the normalisation that suits the filters can flatten what the spectral methods
+/// read, such as Fourier–Mellin's log-polar magnitudes). Without an estimate, the
+/// identity.
 fn initialise(
+    normalised: (ArrayView2<'_, f32>, ArrayView2<'_, f32>),
+    raw: (ArrayView2<'_, f32>, ArrayView2<'_, f32>),
+    level: usize,
+    model: Model,
+    cfg: &crate::Config,
+) -> Result<Transform> {
+    let t = coarse_estimate(normalised.0, normalised.1, model, cfg)
+        .or_else(|| {
+            let reduce = |img: ArrayView2<'_, f32>| {
+                (0..level).fold(img.to_owned(), |i, _| crate::pyramid::downsample(i.view()))
+            };
+            let (r, m) = (reduce(raw.0), reduce(raw.1));
+            coarse_estimate(r.view(), m.view(), model, cfg)
+        })
+        .unwrap_or_else(Transform::identity);
+    project_to_model(&t, model)
+}
+
+/// The configured initialisation on `reference`/`moving` (one pyramid level), if it
+/// finds one. A weak correlation peak or an implausibly large shift (more than half
+/// the smaller side, which a correlation cannot tell from the opposite shift) gives
+/// none rather than seeding the iteration with noise.
+fn coarse_estimate(
     reference: ArrayView2<'_, f32>,
     moving: ArrayView2<'_, f32>,
     model: Model,
     cfg: &crate::Config,
-) -> Result<Transform> {
+) -> Option<Transform> {
     let (rows, cols) = reference.dim();
     let max_shift = MAX_INIT_SHIFT * rows.min(cols) as f64;
     let min_peak = cfg.phase.init_min_peak;
@@ -135,17 +166,10 @@ fn initialise(
             .ok()
             .map(|r| (r.transform, 1.0)),
     };
-    let t = match found {
-        Some((t, peak)) if peak >= min_peak => {
-            let (cx, cy) = ((cols as f64 - 1.0) * 0.5, (rows as f64 - 1.0) * 0.5);
-            match t.try_apply(cx, cy) {
-                Some((u, v)) if (u - cx).hypot(v - cy) <= max_shift => t,
-                _ => Transform::identity(),
-            }
-        }
-        _ => Transform::identity(),
-    };
-    project_to_model(&t, model)
+    let (t, peak) = found?;
+    let (cx, cy) = ((cols as f64 - 1.0) * 0.5, (rows as f64 - 1.0) * 0.5);
+    let (u, v) = t.try_apply(cx, cy)?;
+    (peak >= min_peak && (u - cx).hypot(v - cy) <= max_shift).then_some(t)
 }
 
 /// The correlation coefficient of `reference` and `moving` warped into its frame by
@@ -359,8 +383,9 @@ fn register_phase_once(
         Some(t) => project_to_model(&t, model)?,
         None => from_level(
             &initialise(
-                pr.levels[init_level].view(),
-                pm.levels[init_level].view(),
+                (pr.levels[init_level].view(), pm.levels[init_level].view()),
+                (reference, moving),
+                init_level,
                 model,
                 cfg,
             )?,
