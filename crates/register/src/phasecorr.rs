@@ -8,7 +8,12 @@
 //!
 //! The window biases the estimate slightly towards zero; [`register_translation`]
 //! removes that bias by re-estimating on the moving image warped by the current
-//! estimate.
+//! estimate. Its first estimate also correlates the images under a mostly flat
+//! (Tukey) window and keeps whichever shift makes the overlapping parts correlate
+//! better: a shift of a large part of the side puts the common content at opposite
+//! borders of the two images, where the Hann window removes most of it (on soft,
+//! noisy scenes shifted by 0.4 of the side the Hann window alone gave silent errors
+//! of over 100 px; `tests/baselines.rs`).
 
 use imaging::geometry::Transform;
 use imaging::warp::{WarpOptions, warp};
@@ -96,11 +101,27 @@ pub fn hann(n: usize) -> Vec<f64> {
         .collect()
 }
 
+/// The Tukey (tapered cosine) window of `n` samples: flat but for Hann tapers over
+/// `fraction / 2` of the samples at each end.
+fn tukey(n: usize, fraction: f64) -> Vec<f64> {
+    let taper = ((fraction * 0.5 * n as f64).round() as usize).min(n / 2);
+    if taper == 0 {
+        return vec![1.0; n];
+    }
+    let ramp = |i: usize| 0.5 - 0.5 * (std::f64::consts::PI * i as f64 / taper as f64).cos();
+    (0..n).map(|i| ramp(i.min(n - 1 - i).min(taper))).collect()
+}
+
 /// Mean-removed, Hann-windowed copy of `img` as complex numbers.
 pub(crate) fn windowed(img: ArrayView2<'_, f32>) -> Array2<Complex64> {
     let (h, w) = img.dim();
+    apodised(img, &hann(h), &hann(w))
+}
+
+/// Mean-removed copy of `img` times the separable window `wy x wx`, as complex numbers.
+fn apodised(img: ArrayView2<'_, f32>, wy: &[f64], wx: &[f64]) -> Array2<Complex64> {
+    let (h, w) = img.dim();
     let mean = img.iter().map(|&v| v as f64).sum::<f64>() / (h * w).max(1) as f64;
-    let (wy, wx) = (hann(h), hann(w));
     Array2::from_shape_fn((h, w), |(y, x)| {
         Complex64::new((img[[y, x]] as f64 - mean) * wy[y] * wx[x], 0.0)
     })
@@ -224,14 +245,94 @@ pub fn phase_correlate(
     moving: ArrayView2<'_, f32>,
     cfg: &PhaseCorrConfig,
 ) -> Result<PeakEstimate> {
-    let dim = reference.dim();
-    let fft = Fft2::new(dim);
-    let mut fr = windowed(reference);
-    let mut fm = windowed(moving);
+    let (h, w) = reference.dim();
+    Ok(correlate_with(reference, moving, &hann(h), &hann(w), cfg))
+}
+
+/// Phase correlation with the separable window `wy x wx`.
+fn correlate_with(
+    reference: ArrayView2<'_, f32>,
+    moving: ArrayView2<'_, f32>,
+    wy: &[f64],
+    wx: &[f64],
+    cfg: &PhaseCorrConfig,
+) -> PeakEstimate {
+    let fft = Fft2::new(reference.dim());
+    let mut fr = apodised(reference, wy, wx);
+    let mut fm = apodised(moving, wy, wx);
     fft.forward(&mut fr);
     fft.forward(&mut fm);
     let c = cross_power(&fr, &fm, cfg.lowpass);
-    Ok(locate_peak(&c, cfg.upsample, &fft))
+    locate_peak(&c, cfg.upsample, &fft)
+}
+
+/// Share of each side the window of the second first-pass correlation tapers
+/// ([`first_pass`]): the rest is flat.
+const FLAT_WINDOW_TAPER: f64 = 0.2;
+/// Two first-pass shifts closer than this (pixels) are the same estimate.
+const SAME_SHIFT: f64 = 1.0;
+/// Fewest reference pixels a shift must leave overlapping the moving image for its
+/// overlap correlation to count, as a fraction of the image.
+const MIN_OVERLAP_SHARE: f64 = 0.1;
+
+/// The first, whole-shift estimate. The Hann window suits small shifts, but a large
+/// one puts the two images' common part at opposite borders, where the window takes
+/// it away (a shift of a third of the side leaves a few per cent of the common
+/// energy): a second correlation with a mostly flat window (Tukey) sees it. When they
+/// disagree, the shift under which the images' overlapping parts correlate better
+/// wins.
+fn first_pass(
+    reference: ArrayView2<'_, f32>,
+    moving: ArrayView2<'_, f32>,
+    cfg: &PhaseCorrConfig,
+) -> Result<PeakEstimate> {
+    let (h, w) = reference.dim();
+    let hann_pass = phase_correlate(reference, moving, cfg)?;
+    let flat = correlate_with(
+        reference,
+        moving,
+        &tukey(h, FLAT_WINDOW_TAPER),
+        &tukey(w, FLAT_WINDOW_TAPER),
+        cfg,
+    );
+    let (a, b) = (hann_pass.shift, flat.shift);
+    if (a.0 - b.0).hypot(a.1 - b.1) < SAME_SHIFT {
+        return Ok(hann_pass);
+    }
+    let score = |e: &PeakEstimate| overlap_correlation(reference, moving, e.shift).unwrap_or(f64::MIN);
+    Ok(if score(&flat) > score(&hann_pass) {
+        flat
+    } else {
+        hann_pass
+    })
+}
+
+/// The correlation coefficient of `reference(x)` and `moving(x + t)` over the pixels
+/// where both exist, `t` rounded to whole pixels; `None` if they overlap on less than
+/// [`MIN_OVERLAP_SHARE`] of the image or lack contrast there.
+fn overlap_correlation(
+    reference: ArrayView2<'_, f32>,
+    moving: ArrayView2<'_, f32>,
+    t: (f64, f64),
+) -> Option<f64> {
+    let (h, w) = reference.dim();
+    let (dx, dy) = (t.0.round(), t.1.round());
+    if !(dx.abs() < w as f64 && dy.abs() < h as f64) {
+        return None;
+    }
+    let (dx, dy) = (dx as isize, dy as isize);
+    let xs = (0isize.max(-dx) as usize)..((w as isize).min(w as isize - dx) as usize);
+    let ys = (0isize.max(-dy) as usize)..((h as isize).min(h as isize - dy) as usize);
+    if ((xs.len() * ys.len()) as f64) < MIN_OVERLAP_SHARE * (h * w) as f64 {
+        return None;
+    }
+    let pairs = ys.flat_map(|y| {
+        xs.clone().map(move |x| {
+            let (u, v) = ((x as isize + dx) as usize, (y as isize + dy) as usize);
+            (reference[[y, x]] as f64, moving[[v, u]] as f64)
+        })
+    });
+    imaging::metrics::correlation(pairs)
 }
 
 /// Translation registration: phase correlation, then up to `cfg.refinements`
@@ -252,7 +353,7 @@ pub fn register_translation_counted(
     cfg: &PhaseCorrConfig,
 ) -> Result<(Transform, f64, usize)> {
     cfg.validate()?;
-    let first = phase_correlate(reference, moving, cfg)?;
+    let first = first_pass(reference, moving, cfg)?;
     if first.peak < cfg.min_peak {
         return Err(Error::NotConverged {
             method: "phasecorr",

@@ -24,6 +24,41 @@ fn phase_correlation_finds_subpixel_translation() {
     assert!(e < 0.05, "eps_ms {e}");
 }
 
+/// Shifts of 0.4-0.45 of the side on soft, noisy scenes: the Hann window leaves
+/// little of the common part, which lies at opposite borders of the two images, and
+/// its peak lands elsewhere (the Hann window alone gave 115-144 px silent errors on
+/// these pairs); the mostly flat window's estimate wins on the images' overlap
+/// correlation.
+#[test]
+fn phase_correlation_finds_a_shift_of_four_tenths_of_the_image() {
+    use imaging::blur::gaussian_blur;
+    use imaging::scenes::Scene;
+    let dim = (256, 256);
+    // (scene, seed, shift, scene blur sigma px, noise sigma)
+    let cases = [
+        (Scene::Text, 1, (90.3, 60.6), 3.0, 4.0),
+        (Scene::Text, 1, (115.4, -30.2), 2.0, 8.0),
+        (Scene::Mixed, 3, (115.4, -30.2), 2.0, 8.0),
+    ];
+    for (scene, seed, (tx, ty), soft, sigma) in cases {
+        let truth = Transform::translation(tx, ty);
+        let (r, m) = views_of_one_scene(scene, seed, dim, &truth);
+        let soften = |img: &imaging::Image| gaussian_blur(img.view(), soft).unwrap();
+        let (r, m) = (
+            add_noise(&soften(&r), sigma, 2 * seed),
+            add_noise(&soften(&m), sigma, 2 * seed + 1),
+        );
+        let reg = register(
+            r.view(),
+            m.view(),
+            &Config::new(Method::PhaseCorr, Model::Translation),
+        )
+        .unwrap();
+        let e = eps_ms(&reg.transform, &truth, dim);
+        assert!(e < 0.5, "{scene:?} shift ({tx}, {ty}): eps_ms {e:.3} px");
+    }
+}
+
 #[test]
 fn fourier_mellin_finds_similarity() {
     let t = Transform::similarity(1.05, 4f64.to_radians(), 0.0, 0.0)

@@ -178,26 +178,6 @@ fn a_contrast_change_between_the_images_is_ignored() {
     }
 }
 
-/// The reference and the moving image cut from one larger scene (real content where
-/// the reference does not reach, as in a photograph), `x_mov = truth x_ref`.
-fn views_of_one_scene(
-    scene: imaging::scenes::Scene,
-    seed: u64,
-    dim: (usize, usize),
-    truth: &Transform,
-) -> (imaging::Image, imaging::Image) {
-    use imaging::warp::{WarpOptions, warp};
-    let pad = dim.0.max(dim.1) / 2;
-    let big = imaging::scenes::render(scene, (dim.0 + 2 * pad, dim.1 + 2 * pad), seed).unwrap();
-    let crop = Transform::translation(pad as f64, pad as f64);
-    let opts = WarpOptions::default();
-    let reference = warp(big.view(), &crop, dim, &opts).unwrap().image;
-    let moving = warp(big.view(), &crop.compose(&truth.inverse().unwrap()), dim, &opts)
-        .unwrap()
-        .image;
-    (reference, moving)
-}
-
 /// Shifts of 35–45 % of the image side (half the area overlapping), which phase
 /// correlation finds with a clear peak: they seed the iterations, where a cap of a
 /// quarter of the side used to send them back to the identity and fail.

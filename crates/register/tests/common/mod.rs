@@ -98,3 +98,23 @@ pub fn affine_about_centre(dim: (usize, usize), deg: f64, s: f64, shear: f64, tx
     let a = Transform::affine(s * c, -s * sn + shear, s * sn, s * c, tx, ty);
     a.about_point((dim.1 as f64 - 1.0) * 0.5, (dim.0 as f64 - 1.0) * 0.5)
 }
+
+/// The reference and the moving image cut from one larger scene (real content where
+/// the reference does not reach, as in a photograph), `x_mov = truth x_ref`.
+pub fn views_of_one_scene(
+    scene: imaging::scenes::Scene,
+    seed: u64,
+    dim: (usize, usize),
+    truth: &Transform,
+) -> (imaging::Image, imaging::Image) {
+    use imaging::warp::{WarpOptions, warp};
+    let pad = dim.0.max(dim.1) / 2;
+    let big = imaging::scenes::render(scene, (dim.0 + 2 * pad, dim.1 + 2 * pad), seed).unwrap();
+    let crop = Transform::translation(pad as f64, pad as f64);
+    let opts = WarpOptions::default();
+    let reference = warp(big.view(), &crop, dim, &opts).unwrap().image;
+    let moving = warp(big.view(), &crop.compose(&truth.inverse().unwrap()), dim, &opts)
+        .unwrap()
+        .image;
+    (reference, moving)
+}
