@@ -16,7 +16,7 @@
 //! of over 100 px; `tests/baselines.rs`).
 
 use imaging::geometry::Transform;
-use imaging::warp::{WarpOptions, warp};
+use imaging::warp::{Border, Interpolation, WarpOptions, warp};
 use ndarray::{Array2, ArrayView2};
 use num_complex::Complex64;
 
@@ -246,7 +246,8 @@ pub fn phase_correlate(
     cfg: &PhaseCorrConfig,
 ) -> Result<PeakEstimate> {
     let (h, w) = reference.dim();
-    Ok(correlate_with(reference, moving, &hann(h), &hann(w), cfg))
+    let fft = Fft2::new((h, w));
+    Ok(correlate_with(reference, moving, &hann(h), &hann(w), &fft, cfg))
 }
 
 /// Phase correlation with the separable window `wy x wx`.
@@ -255,15 +256,15 @@ fn correlate_with(
     moving: ArrayView2<'_, f32>,
     wy: &[f64],
     wx: &[f64],
+    fft: &Fft2,
     cfg: &PhaseCorrConfig,
 ) -> PeakEstimate {
-    let fft = Fft2::new(reference.dim());
     let mut fr = apodised(reference, wy, wx);
     let mut fm = apodised(moving, wy, wx);
     fft.forward(&mut fr);
     fft.forward(&mut fm);
     let c = cross_power(&fr, &fm, cfg.lowpass);
-    locate_peak(&c, cfg.upsample, &fft)
+    locate_peak(&c, cfg.upsample, fft)
 }
 
 /// Share of each side the window of the second first-pass correlation tapers
@@ -287,52 +288,60 @@ fn first_pass(
     cfg: &PhaseCorrConfig,
 ) -> Result<PeakEstimate> {
     let (h, w) = reference.dim();
-    let hann_pass = phase_correlate(reference, moving, cfg)?;
+    let fft = Fft2::new((h, w));
+    let hann_pass = correlate_with(reference, moving, &hann(h), &hann(w), &fft, cfg);
     let flat = correlate_with(
         reference,
         moving,
         &tukey(h, FLAT_WINDOW_TAPER),
         &tukey(w, FLAT_WINDOW_TAPER),
+        &fft,
         cfg,
     );
     let (a, b) = (hann_pass.shift, flat.shift);
     if (a.0 - b.0).hypot(a.1 - b.1) < SAME_SHIFT {
         return Ok(hann_pass);
     }
-    let score = |e: &PeakEstimate| overlap_correlation(reference, moving, e.shift).unwrap_or(f64::MIN);
-    Ok(if score(&flat) > score(&hann_pass) {
+    // each shift scored at whole pixels, over at least MIN_OVERLAP_SHARE of the image
+    let score = |e: &PeakEstimate| -> Result<f64> {
+        let (dx, dy) = (e.shift.0.round(), e.shift.1.round());
+        let overlap = (w as f64 - dx.abs()).max(0.0) * (h as f64 - dy.abs()).max(0.0);
+        if overlap < MIN_OVERLAP_SHARE * (h * w) as f64 {
+            return Ok(f64::MIN);
+        }
+        aligned_correlation(reference, moving, &Transform::translation(dx, dy))
+    };
+    Ok(if score(&flat)? > score(&hann_pass)? {
         flat
     } else {
         hann_pass
     })
 }
 
-/// The correlation coefficient of `reference(x)` and `moving(x + t)` over the pixels
-/// where both exist, `t` rounded to whole pixels; `None` if they overlap on less than
-/// [`MIN_OVERLAP_SHARE`] of the image or lack contrast there.
-fn overlap_correlation(
+/// The correlation coefficient of `reference` and `moving` warped into its frame by
+/// `h` (`moving(h x)`), over the pixels that map inside `moving`; 0 without overlap
+/// or contrast.
+pub(crate) fn aligned_correlation(
     reference: ArrayView2<'_, f32>,
     moving: ArrayView2<'_, f32>,
-    t: (f64, f64),
-) -> Option<f64> {
-    let (h, w) = reference.dim();
-    let (dx, dy) = (t.0.round(), t.1.round());
-    if !(dx.abs() < w as f64 && dy.abs() < h as f64) {
-        return None;
-    }
-    let (dx, dy) = (dx as isize, dy as isize);
-    let xs = (0isize.max(-dx) as usize)..((w as isize).min(w as isize - dx) as usize);
-    let ys = (0isize.max(-dy) as usize)..((h as isize).min(h as isize - dy) as usize);
-    if ((xs.len() * ys.len()) as f64) < MIN_OVERLAP_SHARE * (h * w) as f64 {
-        return None;
-    }
-    let pairs = ys.flat_map(|y| {
-        xs.clone().map(move |x| {
-            let (u, v) = ((x as isize + dx) as usize, (y as isize + dy) as usize);
-            (reference[[y, x]] as f64, moving[[v, u]] as f64)
-        })
-    });
-    imaging::metrics::correlation(pairs)
+    h: &Transform,
+) -> Result<f64> {
+    let opts = WarpOptions {
+        interpolation: Interpolation::Bilinear,
+        border: Border::Replicate,
+        mask: true,
+    };
+    let w = warp(moving, h, reference.dim(), &opts)?;
+    let Some(mask) = w.mask else {
+        return Ok(0.0);
+    };
+    let pairs = reference
+        .iter()
+        .zip(w.image.iter())
+        .zip(mask.iter())
+        .filter(|(_, inside)| **inside)
+        .map(|((&a, &b), _)| (a as f64, b as f64));
+    Ok(imaging::metrics::correlation(pairs).unwrap_or(0.0))
 }
 
 /// Translation registration: phase correlation, then up to `cfg.refinements`

@@ -95,11 +95,11 @@ mod observe;
 pub use config::{FrequencyMode, Init, PhaseConfig, Robust};
 
 use imaging::geometry::{Model, Transform};
-use imaging::warp::{Border, Interpolation, WarpOptions};
 use ndarray::ArrayView2;
 
 use crate::error::{Error, Result};
 use crate::motion::project_to_model;
+use crate::phasecorr::aligned_correlation;
 use crate::pyramid::{Pyramid, from_level, level_count, to_level};
 
 use illumination::normalise_illumination;
@@ -170,32 +170,6 @@ fn coarse_estimate(
     let (cx, cy) = ((cols as f64 - 1.0) * 0.5, (rows as f64 - 1.0) * 0.5);
     let (u, v) = t.try_apply(cx, cy)?;
     (peak >= min_peak && (u - cx).hypot(v - cy) <= max_shift).then_some(t)
-}
-
-/// The correlation coefficient of `reference` and `moving` warped into its frame by
-/// `h` (`moving(h x)`), over the pixels that map inside `moving`; 0 without overlap
-/// or contrast.
-fn aligned_correlation(
-    reference: ArrayView2<'_, f32>,
-    moving: ArrayView2<'_, f32>,
-    h: &Transform,
-) -> Result<f64> {
-    let opts = WarpOptions {
-        interpolation: Interpolation::Bilinear,
-        border: Border::Replicate,
-        mask: true,
-    };
-    let w = imaging::warp::warp(moving, h, reference.dim(), &opts)?;
-    let Some(mask) = w.mask else {
-        return Ok(0.0);
-    };
-    let pairs = reference
-        .iter()
-        .zip(w.image.iter())
-        .zip(mask.iter())
-        .filter(|(_, inside)| **inside)
-        .map(|((&a, &b), _)| (a as f64, b as f64));
-    Ok(imaging::metrics::correlation(pairs).unwrap_or(0.0))
 }
 
 /// Largest initial shift accepted from the coarse initialisation, as a fraction of
