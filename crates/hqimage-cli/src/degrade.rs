@@ -22,7 +22,7 @@ use crate::output::{check_output, write_atomic};
 /// Arguments of `hqimage degrade`.
 #[derive(Debug, Args)]
 pub struct DegradeArgs {
-    /// Input image (PNG, JPEG or TIFF).
+    /// Input image (PNG, JPEG, TIFF, BMP or PNM).
     pub input: PathBuf,
     /// Output image; the format follows the extension.
     pub output: PathBuf,

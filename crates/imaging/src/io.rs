@@ -1,14 +1,18 @@
-//! Reading and writing PNG, JPEG and TIFF files through the `image` crate.
+//! Reading PNG, JPEG, TIFF, BMP and PNM files and writing PNG, JPEG and TIFF, through
+//! the `image` crate (and the `tiff` crate for the TIFF sample types `image` lacks).
 //!
 //! # Loading
 //!
 //! [`load_grey`] and [`load_color`] accept 8- and 16-bit grey, grey + alpha, RGB and RGBA
-//! files (and 32-bit float TIFF). Samples land on the project's 0..255 scale:
+//! PNG, JPEG, TIFF, BMP and PNM (PGM, PPM) files, and 32-bit integer or float TIFF. Samples land on the project's 0..255 scale:
 //!
 //! * 8-bit samples are taken as they are;
 //! * 16-bit samples are multiplied by `255 / 65535`, so a 16-bit file keeps its
 //!   sub-grey-level precision (`0.0039` grey levels per code);
-//! * float samples (nominal range 0..1) are multiplied by 255.
+//! * float samples (nominal range 0..1) are multiplied by 255, unless a sample exceeds
+//!   2: such files are on the 0..255 scale already (OpenCV's float copy of an 8-bit
+//!   image) and are taken as they are;
+//! * 32-bit integer TIFF samples are multiplied by `255 / (2^32 - 1)`.
 //!
 //! Alpha is dropped (not composited). A colour file read as grey goes through
 //! [`crate::image::to_grey`] (BT.601 luma weights); a grey file read as colour has three
@@ -57,7 +61,7 @@ pub enum BitDepth {
     Sixteen,
 }
 
-/// The file formats this module writes (and the ones it is meant to read).
+/// The file formats this module writes (it reads BMP and PNM as well).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum FileFormat {
     /// PNG (lossless; 8 or 16 bits).
@@ -100,6 +104,10 @@ pub const JPEG_QUALITY: u8 = 95;
 const U16_MAX: f32 = 65535.0;
 /// Largest 8-bit code = top of the 0..255 scale.
 const U8_MAX: f32 = 255.0;
+/// Largest float sample of a file on the nominal 0..1 scale: files with larger samples
+/// are taken to be on the 0..255 scale already (highlights of a 0..1 file may overshoot
+/// 1 a little).
+const FLOAT_UNIT_MAX: f32 = 2.0;
 
 /// The path reported by errors of the in-memory functions.
 fn memory_path() -> PathBuf {
@@ -127,7 +135,16 @@ fn decode_samples(bytes: &[u8], path: &Path) -> Result<Array3<f32>> {
             path: path.to_path_buf(),
             source,
         })?;
-    let dynimg = reader.decode().map_err(|e| codec_error(path, e))?;
+    let format = reader.format();
+    let dynimg = match reader.decode() {
+        Ok(d) => d,
+        // `image` reads no grey float TIFF (what OpenCV and most simulators write
+        // for float images): the TIFF decoder itself does
+        Err(ImageError::Unsupported(_)) if format == Some(ImageFormat::Tiff) => {
+            return decode_tiff(bytes, path);
+        }
+        Err(e) => return Err(codec_error(path, e)),
+    };
     let (w, h) = (dynimg.width() as usize, dynimg.height() as usize);
     let u16_scale = U8_MAX / U16_MAX;
     let (channels, data): (usize, Vec<f32>) = match &dynimg {
@@ -139,18 +156,61 @@ fn decode_samples(bytes: &[u8], path: &Path) -> Result<Array3<f32>> {
         DynamicImage::ImageLumaA16(b) => (2, b.as_raw().iter().map(|&v| f32::from(v) * u16_scale).collect()),
         DynamicImage::ImageRgb16(b) => (3, b.as_raw().iter().map(|&v| f32::from(v) * u16_scale).collect()),
         DynamicImage::ImageRgba16(b) => (4, b.as_raw().iter().map(|&v| f32::from(v) * u16_scale).collect()),
-        DynamicImage::ImageRgb32F(b) => (3, b.as_raw().iter().map(|&v| v * U8_MAX).collect()),
+        DynamicImage::ImageRgb32F(b) => (3, float_samples(b.as_raw().clone())),
         // Rgba32F and any future variant: through the library's float conversion.
-        other => (
-            4,
-            other
-                .to_rgba32f()
-                .into_raw()
-                .into_iter()
-                .map(|v| v * U8_MAX)
-                .collect(),
-        ),
+        other => (4, float_samples(other.to_rgba32f().into_raw())),
     };
+    samples_array(h, w, channels, data, path)
+}
+
+/// Float samples on the 0..255 scale: nominal 0..1 samples times 255, unless some
+/// sample exceeds [`FLOAT_UNIT_MAX`], which says the file is on the 0..255 scale
+/// already (as OpenCV writes a float copy of an 8-bit image).
+fn float_samples(mut data: Vec<f32>) -> Vec<f32> {
+    let max = data.iter().copied().filter(|v| v.is_finite()).fold(0.0, f32::max);
+    if max <= FLOAT_UNIT_MAX {
+        data.iter_mut().for_each(|v| *v *= U8_MAX);
+    }
+    data
+}
+
+/// Decodes a TIFF the `image` crate does not (grey or grey + alpha float, 32-bit
+/// integer samples) with the TIFF decoder directly.
+fn decode_tiff(bytes: &[u8], path: &Path) -> Result<Array3<f32>> {
+    use ::tiff::ColorType;
+    use ::tiff::decoder::{Decoder, DecodingResult};
+    let codec = |message: String| Error::Codec {
+        path: path.to_path_buf(),
+        message,
+    };
+    let tiff_error = |e: ::tiff::TiffError| codec(e.to_string());
+    let mut decoder = Decoder::new(Cursor::new(bytes)).map_err(tiff_error)?;
+    let (w, h) = decoder.dimensions().map_err(tiff_error)?;
+    let channels = match decoder.colortype().map_err(tiff_error)? {
+        ColorType::Gray(_) => 1,
+        ColorType::GrayA(_) => 2,
+        ColorType::RGB(_) => 3,
+        ColorType::RGBA(_) => 4,
+        other => return Err(codec(format!("unsupported TIFF colour type {other:?}"))),
+    };
+    let u32_scale = U8_MAX / u32::MAX as f32;
+    let data: Vec<f32> = match decoder.read_image().map_err(tiff_error)? {
+        DecodingResult::U8(v) => v.into_iter().map(f32::from).collect(),
+        DecodingResult::U16(v) => v.into_iter().map(|v| f32::from(v) * (U8_MAX / U16_MAX)).collect(),
+        DecodingResult::U32(v) => v.into_iter().map(|v| v as f32 * u32_scale).collect(),
+        DecodingResult::F32(v) => float_samples(v),
+        DecodingResult::F64(v) => float_samples(v.into_iter().map(|v| v as f32).collect()),
+        _ => {
+            return Err(codec(
+                "unsupported TIFF sample format (signed or 16-bit float)".into(),
+            ));
+        }
+    };
+    samples_array(h as usize, w as usize, channels, data, path)
+}
+
+/// `(rows, cols, channels)` samples from an interleaved buffer.
+fn samples_array(h: usize, w: usize, channels: usize, data: Vec<f32>, path: &Path) -> Result<Array3<f32>> {
     if w == 0 || h == 0 {
         return Err(Error::Empty {
             what: "decoded image",
@@ -189,19 +249,19 @@ fn write_file(path: &Path, bytes: &[u8]) -> Result<()> {
     })
 }
 
-/// Decodes an in-memory PNG/JPEG/TIFF (format sniffed from the content) to a grey image
+/// Decodes an in-memory PNG/JPEG/TIFF/BMP/PNM (format sniffed from the content) to a grey image
 /// on the 0..255 scale (see the [module docs](self) for the conversions).
 pub fn decode_grey(bytes: &[u8]) -> Result<Image> {
     let samples = decode_samples(bytes, &memory_path())?;
     to_grey(samples.view())
 }
 
-/// Decodes an in-memory PNG/JPEG/TIFF to an RGB colour image on the 0..255 scale.
+/// Decodes an in-memory PNG/JPEG/TIFF/BMP/PNM to an RGB colour image on the 0..255 scale.
 pub fn decode_color(bytes: &[u8]) -> Result<ColorImage> {
     Ok(samples_to_color(decode_samples(bytes, &memory_path())?))
 }
 
-/// Loads a PNG, JPEG or TIFF file (format sniffed from the content) as a grey image on
+/// Loads a PNG, JPEG, TIFF, BMP or PNM file (format sniffed from the content) as a grey image on
 /// the 0..255 scale. Colour files are converted with BT.601 luma weights, alpha is
 /// dropped, 16-bit samples are scaled by `255 / 65535`.
 ///
@@ -213,7 +273,7 @@ pub fn load_grey(path: impl AsRef<Path>) -> Result<Image> {
     to_grey(samples.view())
 }
 
-/// Loads a PNG, JPEG or TIFF file as an RGB colour image `[y, x, channel]` on the 0..255
+/// Loads a PNG, JPEG, TIFF, BMP or PNM file as an RGB colour image `[y, x, channel]` on the 0..255
 /// scale. Grey files give three equal channels; alpha is dropped.
 ///
 /// Errors as [`load_grey`].
@@ -578,5 +638,64 @@ mod tests {
         ));
         let two_channels = Array3::<f32>::zeros((3, 3, 2));
         assert!(encode_color(two_channels.view(), FileFormat::Png, BitDepth::Eight).is_err());
+    }
+
+    /// A grey TIFF of `data` (row-major, `cols` wide) written by the TIFF encoder.
+    fn grey_tiff<C>(cols: u32, rows: u32, data: &[C::Inner]) -> Vec<u8>
+    where
+        C: ::tiff::encoder::colortype::ColorType,
+        [C::Inner]: ::tiff::encoder::TiffValue,
+    {
+        let mut out = Cursor::new(Vec::new());
+        let mut enc = ::tiff::encoder::TiffEncoder::new(&mut out).expect("encoder");
+        enc.write_image::<C>(cols, rows, data).expect("write");
+        out.into_inner()
+    }
+
+    #[test]
+    fn grey_float_tiff_on_either_scale_lands_on_0_255() {
+        let img = ramp(9, 14);
+        let unit: Vec<f32> = img.iter().map(|v| v / 255.0).collect();
+        let grey = grey_tiff::<::tiff::encoder::colortype::Gray32Float>(14, 9, &unit);
+        let back = decode_grey(&grey).expect("0..1 float TIFF");
+        assert!(max_abs_diff(&back, &img) < 1e-3, "{}", max_abs_diff(&back, &img));
+        // OpenCV writes a float copy of an 8-bit image on the 0..255 scale
+        let raw: Vec<f32> = img.iter().copied().collect();
+        let back = decode_grey(&grey_tiff::<::tiff::encoder::colortype::Gray32Float>(14, 9, &raw))
+            .expect("0..255 float TIFF");
+        assert!(max_abs_diff(&back, &img) < 1e-3);
+        let wide: Vec<f64> = unit.iter().map(|&v| f64::from(v)).collect();
+        let back = decode_color(&grey_tiff::<::tiff::encoder::colortype::Gray64Float>(
+            14, 9, &wide,
+        ))
+        .expect("f64 TIFF");
+        assert_eq!(back.dim(), (9, 14, 3));
+        assert!((back[[4, 7, 2]] - img[[4, 7]]).abs() < 1e-3);
+    }
+
+    #[test]
+    fn grey_32_bit_tiff_is_scaled_to_0_255() {
+        let codes = [0u32, u32::MAX / 2, u32::MAX, 1 << 24];
+        let back =
+            decode_grey(&grey_tiff::<::tiff::encoder::colortype::Gray32>(2, 2, &codes)).expect("u32 TIFF");
+        for (v, c) in back.iter().zip(codes) {
+            assert!(
+                (v - c as f32 * 255.0 / u32::MAX as f32).abs() < 1e-3,
+                "{v} for code {c}"
+            );
+        }
+    }
+
+    #[test]
+    fn bmp_and_pnm_files_are_read() {
+        let img = ramp(7, 12).mapv(f32::round);
+        let dynimg = grey_dynamic(img.view(), BitDepth::Eight, &memory_path()).expect("grey");
+        for format in [ImageFormat::Bmp, ImageFormat::Pnm] {
+            let mut out = Cursor::new(Vec::new());
+            dynimg.write_to(&mut out, format).expect("encode");
+            let back = decode_grey(out.get_ref()).unwrap_or_else(|e| panic!("{format:?}: {e}"));
+            // BMP stores grey as RGB, read back through the luma weights
+            assert!(max_abs_diff(&back, &img) < 1e-3, "{format:?}");
+        }
     }
 }
