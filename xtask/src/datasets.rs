@@ -77,6 +77,11 @@ pub struct SetSpec {
     /// Transform ranges of this set, instead of the spec's.
     #[serde(default)]
     pub transform: Option<TransformRanges>,
+    /// The moving image is a crop of its view: each side a fraction in `[min, max]`
+    /// of the reference's (drawn per axis), at a random whole-pixel offset that the
+    /// true matrix includes — a detail shot against the whole view.
+    #[serde(default)]
+    pub moving_crop: Option<[f64; 2]>,
 }
 
 /// The whole registration spec (`datasets/registration.toml`).
@@ -284,6 +289,29 @@ fn view_reach(h: &Transform, rows: usize, cols: usize) -> Result<f64, String> {
     Ok(reach.max(0.0))
 }
 
+/// A crop of `img` (the moving view under `h`) with sides a fraction in `[min, max]`
+/// of the full ones at a random whole-pixel offset, and the true matrix of the crop.
+fn crop_view(
+    img: &Image,
+    h: &Transform,
+    [lo, hi]: [f64; 2],
+    s: &mut Sampler,
+) -> Result<(Image, Transform), String> {
+    if !(lo > 0.0 && lo <= hi && hi <= 1.0) {
+        return Err(format!("moving_crop [{lo}, {hi}]: need 0 < min <= max <= 1"));
+    }
+    let (rows, cols) = img.dim();
+    let side = |n: usize, s: &mut Sampler| ((s.uniform(lo, hi) * n as f64).round() as usize).clamp(1, n);
+    let (h_rows, h_cols) = (side(rows, s), side(cols, s));
+    let (oy, ox) = (s.below(rows - h_rows + 1), s.below(cols - h_cols + 1));
+    let crop = img
+        .slice(ndarray::s![oy..oy + h_rows, ox..ox + h_cols])
+        .to_owned();
+    // crop pixel = moving pixel - offset
+    let truth = Transform::translation(-(ox as f64), -(oy as f64)).compose(h);
+    Ok((crop, truth))
+}
+
 /// One pair to make: indices into the spec.
 #[derive(Debug, Clone, Copy)]
 struct Job {
@@ -341,6 +369,11 @@ fn make_pair(spec: &RegistrationSpec, job: Job, out: &Path) -> Result<PairRecord
         &mut s,
     )?;
     let (mov_img, d_mov) = form_image(&scene_hr, margin, &h, spec, set, noise, on(false), &mut s)?;
+    // drawn only for sets that crop, so other sets keep their pairs
+    let (mov_img, h) = match set.moving_crop {
+        Some(range) => crop_view(&mov_img, &h, range, &mut s)?,
+        None => (mov_img, h),
+    };
     let id = format!("{}-{}-n{}-{:03}", set.name, model.name(), noise, job.index);
     let dir = out.join(&set.name);
     let (rel_ref, rel_mov) = (
@@ -472,41 +505,62 @@ mod tests {
 
     #[test]
     fn moving_image_is_the_reference_seen_through_h() {
-        // noise-free, blur-free translation pair: mov(H x) = ref(x) away from the borders
-        let mut spec = tiny_spec();
-        spec.rows = 64;
-        spec.cols = 64;
-        spec.sets = vec![SetSpec {
-            name: "t".into(),
-            models: vec!["translation".into()],
-            pairs: 1,
-            noise: vec![0.0],
-            blur: Some(1.0),
-            varblur: None,
-            illum_darkest: None,
-            contrast: None,
-            jpeg: None,
-            scenes: None,
-            transform: None,
-        }];
-        let base = std::env::temp_dir().join(format!("hqimage-datasets-geom-{}", std::process::id()));
-        let m = generate_registration(&spec, &base).unwrap();
-        let p = &m.pairs[0];
-        let r = imaging::io::load_grey(base.join(&p.reference)).unwrap();
-        let mv = imaging::io::load_grey(base.join(&p.moving)).unwrap();
-        let h = Transform::from_matrix(p.matrix).unwrap();
-        let back = warp(mv.view(), &h, r.dim(), &WarpOptions::default())
-            .unwrap()
-            .image;
-        let (mut err, mut n) = (0.0f64, 0);
-        for y in 12..52 {
-            for x in 12..52 {
-                err += (back[[y, x]] - r[[y, x]]).abs() as f64;
-                n += 1;
+        // noise-free, blur-free translation pairs, the full moving view and a crop of it:
+        // mov(H x) = ref(x) away from the borders
+        for moving_crop in [None, Some([0.6, 0.8])] {
+            let mut spec = tiny_spec();
+            spec.rows = 64;
+            spec.cols = 64;
+            spec.sets = vec![SetSpec {
+                name: "t".into(),
+                models: vec!["translation".into()],
+                pairs: 1,
+                noise: vec![0.0],
+                blur: Some(1.0),
+                varblur: None,
+                illum_darkest: None,
+                contrast: None,
+                jpeg: None,
+                scenes: None,
+                transform: None,
+                moving_crop,
+            }];
+            let base = std::env::temp_dir().join(format!("hqimage-datasets-geom-{}", std::process::id()));
+            let m = generate_registration(&spec, &base).unwrap();
+            let p = &m.pairs[0];
+            let r = imaging::io::load_grey(base.join(&p.reference)).unwrap();
+            let mv = imaging::io::load_grey(base.join(&p.moving)).unwrap();
+            if moving_crop.is_some() {
+                let (rows, cols) = mv.dim();
+                assert!(
+                    (38..=52).contains(&rows) && (38..=52).contains(&cols),
+                    "crop {rows}x{cols}"
+                );
             }
+            let h = Transform::from_matrix(p.matrix).unwrap();
+            let opts = WarpOptions {
+                mask: true,
+                ..WarpOptions::default()
+            };
+            let back = warp(mv.view(), &h, r.dim(), &opts).unwrap();
+            let mask = back.mask.unwrap();
+            let (mut err, mut n) = (0.0f64, 0);
+            for y in 12..52 {
+                for x in 12..52 {
+                    // inside the moving view, two pixels clear of its border
+                    let (u, v) = h.apply(x as f64, y as f64).unwrap();
+                    let clear =
+                        u >= 2.0 && v >= 2.0 && u <= mv.dim().1 as f64 - 3.0 && v <= mv.dim().0 as f64 - 3.0;
+                    if mask[[y, x]] && clear {
+                        err += (back.image[[y, x]] - r[[y, x]]).abs() as f64;
+                        n += 1;
+                    }
+                }
+            }
+            // 8-bit quantisation and one bicubic resampling: about a grey level on average
+            assert!(n > 400, "{n} pixels compared");
+            assert!(err / (n as f64) < 2.0, "mean abs diff {}", err / n as f64);
+            std::fs::remove_dir_all(&base).unwrap();
         }
-        // 8-bit quantisation and one bicubic resampling: about a grey level on average
-        assert!(err / (n as f64) < 2.0, "mean abs diff {}", err / n as f64);
-        std::fs::remove_dir_all(&base).unwrap();
     }
 }

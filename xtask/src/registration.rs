@@ -289,7 +289,7 @@ pub fn run(dir: &Path) -> Result<(String, Vec<Figure>), String> {
     }
 
     // the other sets
-    md.push_str("\n## Blur, illumination, contrast, combined, projective and large-motion sets\n\n| set | model | phase | GD | RANSAC | thesis (phase / GD / RANSAC) | phase ms (median) |\n|---|---|---|---|---|---|---|\n");
+    md.push_str("\n## Blur, illumination, contrast, combined, projective, large-motion and crop sets\n\nThe `crop` set's moving images are crops of their views (each side 50–90 % of the reference's, at a random offset), so the two images of a pair differ in size.\n\n| set | model | phase | GD | RANSAC | thesis (phase / GD / RANSAC) | phase ms (median) |\n|---|---|---|---|---|---|---|\n");
     for set in &m.spec.sets {
         if set.name == "noise" {
             continue;

@@ -22,7 +22,7 @@ use crate::output::{check_output, write_atomic};
 pub struct RegisterArgs {
     /// Reference image.
     pub reference: PathBuf,
-    /// Moving image (same size as the reference).
+    /// Moving image (its size may differ from the reference's: a crop, a wider view).
     pub moving: PathBuf,
     /// Transform model: translation, similarity, affine, projective (alias homography).
     #[arg(long, default_value = "affine")]

@@ -78,7 +78,7 @@ fn exit_codes() {
     let small = d.join("small.png");
     imaging::io::save_grey(
         &small,
-        imaging::Image::from_elem((64, 40), 9.0).view(),
+        imaging::Image::from_elem((10, 10), 9.0).view(),
         imaging::io::BitDepth::Eight,
     )
     .unwrap();
@@ -99,9 +99,19 @@ fn exit_codes() {
             .status
             .code()
     };
-    // unreadable input, size mismatch, a method that cannot do the model: usage (2)
+    // unreadable input, an image too small, a method that cannot do the model: usage (2)
     assert_eq!(code(&[&r, &d.join("missing.png")], &[]), Some(2));
     assert_eq!(code(&[&r, &small], &[]), Some(2));
+    // images of different sizes are a valid pair: a crop of the moving view
+    let crop = d.join("crop.png");
+    let mov = imaging::io::load_grey(&m).unwrap();
+    imaging::io::save_grey(
+        &crop,
+        mov.slice(ndarray::s![10..110, 4..100]).view(),
+        imaging::io::BitDepth::Eight,
+    )
+    .unwrap();
+    assert_eq!(code(&[&r, &crop], &[]), Some(0));
     assert_eq!(
         code(&[&r, &m], &["--method", "fmt", "--model", "affine"]),
         Some(2)

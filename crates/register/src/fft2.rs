@@ -30,6 +30,11 @@ impl Fft2 {
         }
     }
 
+    /// The planned size (rows, cols).
+    pub fn dim(&self) -> (usize, usize) {
+        (self.rows, self.cols)
+    }
+
     fn run(&self, a: &mut Array2<Complex64>, inverse: bool) {
         if a.dim() != (self.rows, self.cols) || a.is_empty() {
             return;

@@ -18,7 +18,9 @@ use num_complex::Complex64;
 
 use crate::error::{Error, Result};
 use crate::fft2::Fft2;
-use crate::phasecorr::{PhaseCorrConfig, cross_power, locate_peak, register_translation, windowed};
+use crate::phasecorr::{
+    PhaseCorrConfig, common_canvas, cross_power, locate_peak, register_translation, windowed_on,
+};
 
 /// Parameters of Fourier–Mellin registration.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -73,10 +75,11 @@ impl FmtConfig {
     }
 }
 
-/// The high-pass emphasised, log-compressed magnitude spectrum of `img` (windowed).
+/// The high-pass emphasised, log-compressed magnitude spectrum of `img` (windowed
+/// over its own extent, zero-padded to the canvas of `fft`).
 fn magnitude_spectrum(img: ArrayView2<'_, f32>, fft: &Fft2) -> Array2<f64> {
-    let (h, w) = img.dim();
-    let mut f = windowed(img);
+    let (h, w) = fft.dim();
+    let mut f = windowed_on(img, (h, w));
     fft.forward(&mut f);
     Array2::from_shape_fn((h, w), |(y, x)| {
         let fy = crate::fft2::signed_bin(y, h) / h as f64;
@@ -131,7 +134,8 @@ pub fn rotation_scale(
     moving: ArrayView2<'_, f32>,
     cfg: &FmtConfig,
 ) -> Result<(f64, f64, f64)> {
-    let dim = reference.dim();
+    // images of different sizes share the frequency grid of a common canvas
+    let dim = common_canvas(reference.dim(), moving.dim());
     let side = dim.0.max(dim.1);
     let n_ang = if cfg.angle_bins == 0 { side } else { cfg.angle_bins };
     let n_rad = if cfg.radius_bins == 0 {

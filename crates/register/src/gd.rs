@@ -203,7 +203,7 @@ fn solve_level(
     Ok(out)
 }
 
-/// GD registration of `moving` to `reference` (validated, same size).
+/// GD registration of `moving` to `reference` (validated; the sizes may differ).
 pub fn register_gd(
     reference: ArrayView2<'_, f32>,
     moving: ArrayView2<'_, f32>,

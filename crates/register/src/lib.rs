@@ -4,7 +4,9 @@
 //! [`register`] estimates the planar transform `H` with `x_mov = H x_ref` (DESIGN.md:
 //! the content at `x` in the reference is found at `H x` in the moving image) for a
 //! [`Model`] (translation, similarity, affine, projective) by one of five
-//! [`Method`]s:
+//! [`Method`]s. The two images may differ in size (a crop against the whole view):
+//! `H` is in each image's own pixel coordinates, and the Fourier-based steps window
+//! each image over its own extent on a common zero-padded canvas.
 //!
 //! - [`Method::Phase`] — Algorithm 1 (sections 3.5.1–3.5.3): the moving image is
 //!   warped by the current estimate, both images are filtered with a bank of complex,
@@ -78,9 +80,10 @@ pub const MIN_SIDE: usize = 16;
 /// Standard deviation (0..255 scale) below which an image counts as constant.
 const MIN_STD: f64 = 0.1;
 
-/// Validates a pair: non-empty, finite, same size, at least `min_side` pixels a side,
-/// not constant.
-pub fn validate_pair(
+/// Validates a pair for registration: both non-empty, finite, at least `min_side`
+/// pixels a side and not constant. The two may differ in size ([`register`] accepts
+/// that); [`validate_pair`] also requires the same size.
+pub fn validate_images(
     reference: ArrayView2<'_, f32>,
     moving: ArrayView2<'_, f32>,
     min_side: usize,
@@ -88,20 +91,16 @@ pub fn validate_pair(
 ) -> Result<()> {
     imaging::image::validate(reference, "reference image")?;
     imaging::image::validate(moving, "moving image")?;
-    if reference.dim() != moving.dim() {
-        return Err(Error::SizeMismatch {
-            reference: reference.dim(),
-            moving: moving.dim(),
-        });
-    }
-    let (rows, cols) = reference.dim();
-    if rows.min(cols) < min_side {
-        return Err(Error::TooSmall {
-            rows,
-            cols,
-            min: min_side,
-            method,
-        });
+    for img in [reference, moving] {
+        let (rows, cols) = img.dim();
+        if rows.min(cols) < min_side {
+            return Err(Error::TooSmall {
+                rows,
+                cols,
+                min: min_side,
+                method,
+            });
+        }
     }
     for (img, which) in [(reference, "reference"), (moving, "moving")] {
         let n = img.len() as f64;
@@ -120,8 +119,29 @@ pub fn validate_pair(
     Ok(())
 }
 
-/// Registers `moving` to `reference` (grey images, same size, 0..255 scale): returns
-/// `H` with `x_mov = H x_ref`, of model `cfg.model`, found by `cfg.method`.
+/// Validates a pair of the same size: [`validate_images`] and equal dimensions
+/// ([`Error::SizeMismatch`] otherwise), for callers that compare the images pixel by
+/// pixel.
+pub fn validate_pair(
+    reference: ArrayView2<'_, f32>,
+    moving: ArrayView2<'_, f32>,
+    min_side: usize,
+    method: &'static str,
+) -> Result<()> {
+    validate_images(reference, moving, min_side, method)?;
+    if reference.dim() != moving.dim() {
+        return Err(Error::SizeMismatch {
+            reference: reference.dim(),
+            moving: moving.dim(),
+        });
+    }
+    Ok(())
+}
+
+/// Registers `moving` to `reference` (grey images on the 0..255 scale, of the same or
+/// different sizes, for example a crop against the whole view): returns `H` with
+/// `x_mov = H x_ref` in each image's own pixel coordinates, of model `cfg.model`,
+/// found by `cfg.method`.
 ///
 /// Errors: invalid or mismatched input, too small or textureless images, an
 /// unsupported method/model pair, or non-convergence (unless
@@ -133,7 +153,7 @@ pub fn register(
 ) -> Result<Registration> {
     cfg.validate()?;
     let name = cfg.method.name();
-    validate_pair(reference, moving, MIN_SIDE, name)?;
+    validate_images(reference, moving, MIN_SIDE, name)?;
     let n_pixels = reference.len();
     match cfg.method {
         Method::PhaseCorr => {

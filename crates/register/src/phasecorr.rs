@@ -14,6 +14,10 @@
 //! borders of the two images, where the Hann window removes most of it (on soft,
 //! noisy scenes shifted by 0.4 of the side the Hann window alone gave silent errors
 //! of over 100 px; `tests/baselines.rs`).
+//!
+//! The two images may differ in size: each is windowed over its own extent and both
+//! are zero-padded at the bottom and right to the smallest common canvas, so the shift
+//! is between the images' own pixel coordinates.
 
 use imaging::geometry::Transform;
 use imaging::warp::{Border, Interpolation, WarpOptions, warp};
@@ -114,16 +118,37 @@ fn tukey(n: usize, fraction: f64) -> Vec<f64> {
 
 /// Mean-removed, Hann-windowed copy of `img` as complex numbers.
 pub(crate) fn windowed(img: ArrayView2<'_, f32>) -> Array2<Complex64> {
-    let (h, w) = img.dim();
-    apodised(img, &hann(h), &hann(w))
+    windowed_on(img, img.dim())
 }
 
-/// Mean-removed copy of `img` times the separable window `wy x wx`, as complex numbers.
-fn apodised(img: ArrayView2<'_, f32>, wy: &[f64], wx: &[f64]) -> Array2<Complex64> {
+/// [`windowed`], zero-padded at the bottom and right to `canvas` (at least the
+/// image's size), so that images of different sizes share one frequency grid with
+/// their pixel coordinates unchanged.
+pub(crate) fn windowed_on(img: ArrayView2<'_, f32>, canvas: (usize, usize)) -> Array2<Complex64> {
+    apodised(img, hann, canvas)
+}
+
+/// The smallest canvas that holds both images (rows, cols).
+pub(crate) fn common_canvas(a: (usize, usize), b: (usize, usize)) -> (usize, usize) {
+    (a.0.max(b.0), a.1.max(b.1))
+}
+
+/// Mean-removed copy of `img` times the separable window `window(rows) x
+/// window(cols)` over the image's own extent, zero-padded to `canvas`, as complex
+/// numbers.
+fn apodised(
+    img: ArrayView2<'_, f32>,
+    window: impl Fn(usize) -> Vec<f64>,
+    canvas: (usize, usize),
+) -> Array2<Complex64> {
     let (h, w) = img.dim();
+    let (wy, wx) = (window(h), window(w));
     let mean = img.iter().map(|&v| v as f64).sum::<f64>() / (h * w).max(1) as f64;
-    Array2::from_shape_fn((h, w), |(y, x)| {
-        Complex64::new((img[[y, x]] as f64 - mean) * wy[y] * wx[x], 0.0)
+    Array2::from_shape_fn((canvas.0.max(h), canvas.1.max(w)), |(y, x)| {
+        match img.get((y, x)) {
+            Some(&v) => Complex64::new((v as f64 - mean) * wy[y] * wx[x], 0.0),
+            None => Complex64::new(0.0, 0.0),
+        }
     })
 }
 
@@ -239,28 +264,29 @@ fn dft_at(c: &Array2<Complex64>, ys: &[f64], xs: &[f64]) -> Array2<f64> {
     ey.dot(&t).mapv(|v| v.re)
 }
 
-/// One phase correlation of `reference` and `moving` (same size, validated).
+/// One phase correlation of `reference` and `moving` (validated; of any sizes: each
+/// is windowed over its own extent and both are zero-padded to a common canvas).
 pub fn phase_correlate(
     reference: ArrayView2<'_, f32>,
     moving: ArrayView2<'_, f32>,
     cfg: &PhaseCorrConfig,
 ) -> Result<PeakEstimate> {
-    let (h, w) = reference.dim();
-    let fft = Fft2::new((h, w));
-    Ok(correlate_with(reference, moving, &hann(h), &hann(w), &fft, cfg))
+    let fft = Fft2::new(common_canvas(reference.dim(), moving.dim()));
+    Ok(correlate_with(reference, moving, hann, &fft, cfg))
 }
 
-/// Phase correlation with the separable window `wy x wx`.
+/// Phase correlation with the separable window `window`, on the canvas of `fft`
+/// (which holds both images).
 fn correlate_with(
     reference: ArrayView2<'_, f32>,
     moving: ArrayView2<'_, f32>,
-    wy: &[f64],
-    wx: &[f64],
+    window: impl Fn(usize) -> Vec<f64> + Copy,
     fft: &Fft2,
     cfg: &PhaseCorrConfig,
 ) -> PeakEstimate {
-    let mut fr = apodised(reference, wy, wx);
-    let mut fm = apodised(moving, wy, wx);
+    let canvas = fft.dim();
+    let mut fr = apodised(reference, window, canvas);
+    let mut fm = apodised(moving, window, canvas);
     fft.forward(&mut fr);
     fft.forward(&mut fm);
     let c = cross_power(&fr, &fm, cfg.lowpass);
@@ -287,26 +313,22 @@ fn first_pass(
     moving: ArrayView2<'_, f32>,
     cfg: &PhaseCorrConfig,
 ) -> Result<PeakEstimate> {
-    let (h, w) = reference.dim();
-    let fft = Fft2::new((h, w));
-    let hann_pass = correlate_with(reference, moving, &hann(h), &hann(w), &fft, cfg);
-    let flat = correlate_with(
-        reference,
-        moving,
-        &tukey(h, FLAT_WINDOW_TAPER),
-        &tukey(w, FLAT_WINDOW_TAPER),
-        &fft,
-        cfg,
-    );
+    let fft = Fft2::new(common_canvas(reference.dim(), moving.dim()));
+    let hann_pass = correlate_with(reference, moving, hann, &fft, cfg);
+    let flat = correlate_with(reference, moving, |n| tukey(n, FLAT_WINDOW_TAPER), &fft, cfg);
     let (a, b) = (hann_pass.shift, flat.shift);
     if (a.0 - b.0).hypot(a.1 - b.1) < SAME_SHIFT {
         return Ok(hann_pass);
     }
-    // each shift scored at whole pixels, over at least MIN_OVERLAP_SHARE of the image
+    // each shift scored at whole pixels, over at least MIN_OVERLAP_SHARE of the
+    // smaller image
+    let ((h, w), (hm, wm)) = (reference.dim(), moving.dim());
+    // reference pixels 0..n whose shifted position lies in the moving image's 0..m
+    let common = |n: usize, m: usize, d: f64| (n as f64).min(m as f64 - d) - d.min(0.0).abs();
     let score = |e: &PeakEstimate| -> Result<f64> {
         let (dx, dy) = (e.shift.0.round(), e.shift.1.round());
-        let overlap = (w as f64 - dx.abs()).max(0.0) * (h as f64 - dy.abs()).max(0.0);
-        if overlap < MIN_OVERLAP_SHARE * (h * w) as f64 {
+        let overlap = common(w, wm, dx).max(0.0) * common(h, hm, dy).max(0.0);
+        if overlap < MIN_OVERLAP_SHARE * (h * w).min(hm * wm) as f64 {
             return Ok(f64::MIN);
         }
         aligned_correlation(reference, moving, &Transform::translation(dx, dy))

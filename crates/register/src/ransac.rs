@@ -387,7 +387,7 @@ fn reprojection(t: &Transform, c: &Corr) -> f64 {
     }
 }
 
-/// RANSAC registration of `moving` to `reference` (validated, same size).
+/// RANSAC registration of `moving` to `reference` (validated; the sizes may differ).
 pub fn register_ransac(
     reference: ArrayView2<'_, f32>,
     moving: ArrayView2<'_, f32>,

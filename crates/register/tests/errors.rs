@@ -21,16 +21,27 @@ fn cfgs() -> Vec<Config> {
 }
 
 #[test]
-fn size_mismatch() {
+fn size_mismatch_where_the_same_size_is_needed() {
     let a = common::texture((64, 64), 1);
     let b = common::texture((64, 80), 1);
+    let r = register::validate_pair(a.view(), b.view(), register::MIN_SIDE, "test");
+    assert!(matches!(r, Err(Error::SizeMismatch { .. })), "{r:?}");
+    assert!(register::validate_images(a.view(), b.view(), register::MIN_SIDE, "test").is_ok());
+}
+
+#[test]
+fn a_moving_image_too_small_is_refused_even_beside_a_large_reference() {
+    let a = common::texture((64, 64), 1);
+    let b = common::texture((64, 8), 1);
     for cfg in cfgs() {
-        let r = register(a.view(), b.view(), &cfg);
-        assert!(
-            matches!(r, Err(Error::SizeMismatch { .. })),
-            "{:?}: {r:?}",
-            cfg.method
-        );
+        for (r, m) in [(&a, &b), (&b, &a)] {
+            let res = register(r.view(), m.view(), &cfg);
+            assert!(
+                matches!(res, Err(Error::TooSmall { .. })),
+                "{:?}: {res:?}",
+                cfg.method
+            );
+        }
     }
 }
 

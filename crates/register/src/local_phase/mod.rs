@@ -216,8 +216,14 @@ fn level_motion(a: &Transform, b: &Transform, dim: (usize, usize)) -> f64 {
 
 /// Rejects estimates no registration of overlapping views can produce: area scale
 /// of the linear part outside `[1/4, 4]`, or less than `min_overlap` of the reference
-/// pixels mapping inside the moving image.
-fn plausible(h: &Transform, (rows, cols): (usize, usize), min_overlap: f64) -> Result<()> {
+/// pixels mapping inside the moving image (of as many as a moving image of its size
+/// can cover).
+fn plausible(
+    h: &Transform,
+    (rows, cols): (usize, usize),
+    (moving_rows, moving_cols): (usize, usize),
+    min_overlap: f64,
+) -> Result<()> {
     let m = h.matrix();
     let det = m[0][0] * m[1][1] - m[0][1] * m[1][0];
     // Accepted range of the area scale |det A| of the linear part.
@@ -225,6 +231,7 @@ fn plausible(h: &Transform, (rows, cols): (usize, usize), min_overlap: f64) -> R
     // Grid of points the overlap is estimated on.
     const GRID: usize = 32;
     let (w, hh) = ((cols - 1) as f64, (rows - 1) as f64);
+    let (mw, mh) = ((moving_cols - 1) as f64, (moving_rows - 1) as f64);
     let mut inside = 0usize;
     for j in 0..GRID {
         for i in 0..GRID {
@@ -233,14 +240,19 @@ fn plausible(h: &Transform, (rows, cols): (usize, usize), min_overlap: f64) -> R
                 hh * (j as f64 + 0.5) / GRID as f64,
             );
             if let Some((u, v)) = h.try_apply(x, y)
-                && (0.0..=w).contains(&u)
-                && (0.0..=hh).contains(&v)
+                && (0.0..=mw).contains(&u)
+                && (0.0..=mh).contains(&v)
             {
                 inside += 1;
             }
         }
     }
-    let overlap = inside as f64 / (GRID * GRID) as f64;
+    // the share of the reference seen in the moving image, against the most a moving
+    // image of its size could cover (a crop covers only part of the reference)
+    let coverable = ((moving_rows * moving_cols) as f64
+        / (det.abs().max(f64::MIN_POSITIVE) * (rows * cols) as f64))
+        .min(1.0);
+    let overlap = inside as f64 / (GRID * GRID) as f64 / coverable;
     if !(det.abs() > AREA_SCALE.0 && det.abs() < AREA_SCALE.1) || overlap < min_overlap {
         return Err(Error::NotConverged {
             method: "phase",
@@ -255,7 +267,7 @@ fn plausible(h: &Transform, (rows, cols): (usize, usize), min_overlap: f64) -> R
     Ok(())
 }
 
-/// Local-phase registration of `moving` to `reference` (validated, same size).
+/// Local-phase registration of `moving` to `reference` (validated; the sizes may differ).
 ///
 /// If the configured initialisation leads to a failure (non-convergence, an
 /// implausible estimate or too little texture on the way), the registration is
@@ -321,17 +333,21 @@ fn register_phase_once(
     let pc = &cfg.phase;
     pc.validate()?;
     let model = cfg.model;
-    let dim = reference.dim();
+    let (dim, moving_dim) = (reference.dim(), moving.dim());
     let min_side = (2 * (pc.truncate * pc.sigma).ceil() as usize + 8).max(crate::MIN_SIDE);
-    if dim.0.min(dim.1) < min_side {
-        return Err(Error::TooSmall {
-            rows: dim.0,
-            cols: dim.1,
-            min: min_side,
-            method: "phase",
-        });
+    for (rows, cols) in [dim, moving_dim] {
+        if rows.min(cols) < min_side {
+            return Err(Error::TooSmall {
+                rows,
+                cols,
+                min: min_side,
+                method: "phase",
+            });
+        }
     }
-    let levels = level_count(dim, pc.max_levels, pc.min_level_side.max(min_side));
+    // both pyramids get the levels the smaller image allows
+    let smaller = (dim.0.min(moving_dim.0), dim.1.min(moving_dim.1));
+    let levels = level_count(smaller, pc.max_levels, pc.min_level_side.max(min_side));
     // the periodicity check and the two images' preparation are independent
     let prepare = |img: ArrayView2<'_, f32>| -> Result<Pyramid> {
         let normalised = normalise_illumination(img, pc.illumination_sigma)?;
@@ -351,7 +367,10 @@ fn register_phase_once(
     let (pr, pm) = (pr?, pm?);
     let top = pr.len().min(pm.len()) - 1;
     let init_level = (0..=top)
-        .find(|&l| pr.levels[l].dim().0.max(pr.levels[l].dim().1) <= pc.init_max_side)
+        .find(|&l| {
+            let (r, m) = (pr.levels[l].dim(), pm.levels[l].dim());
+            r.0.max(r.1).max(m.0).max(m.1) <= pc.init_max_side
+        })
         .unwrap_or(top);
     let mut h = match cfg.initial {
         Some(t) => project_to_model(&t, model)?,
@@ -413,7 +432,7 @@ fn register_phase_once(
             last = Some(o);
         }
     }
-    plausible(&h, dim, pc.min_overlap)?;
+    plausible(&h, dim, moving_dim, pc.min_overlap)?;
     let Some(o) = last else {
         return Err(Error::Singular("empty pyramid"));
     };

@@ -107,14 +107,31 @@ pub fn views_of_one_scene(
     dim: (usize, usize),
     truth: &Transform,
 ) -> (imaging::Image, imaging::Image) {
+    views_of_sizes(scene, seed, dim, dim, truth)
+}
+
+/// As [`views_of_one_scene`], with a moving view of `moving_dim` pixels (its top-left
+/// pixel where the truth puts it).
+pub fn views_of_sizes(
+    scene: imaging::scenes::Scene,
+    seed: u64,
+    dim: (usize, usize),
+    moving_dim: (usize, usize),
+    truth: &Transform,
+) -> (imaging::Image, imaging::Image) {
     use imaging::warp::{WarpOptions, warp};
-    let pad = dim.0.max(dim.1) / 2;
+    let pad = dim.0.max(dim.1).max(moving_dim.0).max(moving_dim.1) / 2;
     let big = imaging::scenes::render(scene, (dim.0 + 2 * pad, dim.1 + 2 * pad), seed).unwrap();
     let crop = Transform::translation(pad as f64, pad as f64);
     let opts = WarpOptions::default();
     let reference = warp(big.view(), &crop, dim, &opts).unwrap().image;
-    let moving = warp(big.view(), &crop.compose(&truth.inverse().unwrap()), dim, &opts)
-        .unwrap()
-        .image;
+    let moving = warp(
+        big.view(),
+        &crop.compose(&truth.inverse().unwrap()),
+        moving_dim,
+        &opts,
+    )
+    .unwrap()
+    .image;
     (reference, moving)
 }
