@@ -246,6 +246,10 @@ fn classify(e: srrecon::Error) -> CliError {
         E::NoFrames | E::SizeMismatch { .. } | E::InvalidScale(_) | E::Empty { .. } | E::NonFinite { .. } => {
             CliError::input("bad input", e)
         }
+        // frames too small for the blind PSF estimate of `--psf auto`: the input's fault
+        E::InvalidParameter {
+            name: "frame side", ..
+        } => CliError::input("bad input", e),
         other => CliError::processing("super-resolution failed", other),
     }
 }

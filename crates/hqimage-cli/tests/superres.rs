@@ -296,6 +296,27 @@ fn superres_bad_usage_exits_2() {
         Some(2)
     );
     assert!(!out.exists());
+    // frames too small for the blind PSF estimate are bad input, not a failure
+    let tiny: Vec<_> = (0..3)
+        .map(|k| {
+            let p = d.join(format!("tiny{k}.png"));
+            let img = imaging::scenes::render(imaging::scenes::Scene::Mixed, (32, 32), k).unwrap();
+            let crop = img.slice(ndarray::s![k as usize..k as usize + 12, ..12]);
+            imaging::io::save_grey(&p, crop, imaging::io::BitDepth::Eight).unwrap();
+            p
+        })
+        .collect();
+    let code = bin()
+        .arg("superres")
+        .args(&tiny)
+        .args(["--scale", "2", "--out"])
+        .arg(&out)
+        .output()
+        .unwrap()
+        .status
+        .code();
+    assert_eq!(code, Some(2));
+    assert!(!out.exists());
 }
 
 #[test]
