@@ -117,7 +117,8 @@ pub enum SolverChoice {
 /// Arguments of `hqimage superres`.
 #[derive(Debug, Args)]
 pub struct SuperresArgs {
-    /// The low-resolution frames (same size).
+    /// The low-resolution frames. The HR grid follows the reference; a frame of
+    /// another size counts where it overlaps the reference.
     #[arg(required = true, num_args = 1..)]
     pub frames: Vec<PathBuf>,
     /// Magnification (> 1; non-integer allowed, e.g. 1.8 or 2.2).

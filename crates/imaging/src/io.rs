@@ -4,7 +4,8 @@
 //! # Loading
 //!
 //! [`load_grey`] and [`load_color`] accept 8- and 16-bit grey, grey + alpha, RGB and RGBA
-//! PNG, JPEG, TIFF, BMP and PNM (PGM, PPM) files, and 32-bit integer or float TIFF. Samples land on the project's 0..255 scale:
+//! PNG, JPEG, TIFF, BMP and PNM (PGM, PPM) files, and 32-bit integer or float TIFF.
+//! Samples land on the project's 0..255 scale:
 //!
 //! * 8-bit samples are taken as they are;
 //! * 16-bit samples are multiplied by `255 / 65535`, so a 16-bit file keeps its
@@ -104,6 +105,8 @@ pub const JPEG_QUALITY: u8 = 95;
 const U16_MAX: f32 = 65535.0;
 /// Largest 8-bit code = top of the 0..255 scale.
 const U8_MAX: f32 = 255.0;
+/// Grey levels per 16-bit code.
+const U16_SCALE: f32 = U8_MAX / U16_MAX;
 /// Largest float sample of a file on the nominal 0..1 scale: files with larger samples
 /// are taken to be on the 0..255 scale already (highlights of a 0..1 file may overshoot
 /// 1 a little).
@@ -146,16 +149,15 @@ fn decode_samples(bytes: &[u8], path: &Path) -> Result<Array3<f32>> {
         Err(e) => return Err(codec_error(path, e)),
     };
     let (w, h) = (dynimg.width() as usize, dynimg.height() as usize);
-    let u16_scale = U8_MAX / U16_MAX;
     let (channels, data): (usize, Vec<f32>) = match &dynimg {
         DynamicImage::ImageLuma8(b) => (1, b.as_raw().iter().map(|&v| f32::from(v)).collect()),
         DynamicImage::ImageLumaA8(b) => (2, b.as_raw().iter().map(|&v| f32::from(v)).collect()),
         DynamicImage::ImageRgb8(b) => (3, b.as_raw().iter().map(|&v| f32::from(v)).collect()),
         DynamicImage::ImageRgba8(b) => (4, b.as_raw().iter().map(|&v| f32::from(v)).collect()),
-        DynamicImage::ImageLuma16(b) => (1, b.as_raw().iter().map(|&v| f32::from(v) * u16_scale).collect()),
-        DynamicImage::ImageLumaA16(b) => (2, b.as_raw().iter().map(|&v| f32::from(v) * u16_scale).collect()),
-        DynamicImage::ImageRgb16(b) => (3, b.as_raw().iter().map(|&v| f32::from(v) * u16_scale).collect()),
-        DynamicImage::ImageRgba16(b) => (4, b.as_raw().iter().map(|&v| f32::from(v) * u16_scale).collect()),
+        DynamicImage::ImageLuma16(b) => (1, b.as_raw().iter().map(|&v| f32::from(v) * U16_SCALE).collect()),
+        DynamicImage::ImageLumaA16(b) => (2, b.as_raw().iter().map(|&v| f32::from(v) * U16_SCALE).collect()),
+        DynamicImage::ImageRgb16(b) => (3, b.as_raw().iter().map(|&v| f32::from(v) * U16_SCALE).collect()),
+        DynamicImage::ImageRgba16(b) => (4, b.as_raw().iter().map(|&v| f32::from(v) * U16_SCALE).collect()),
         DynamicImage::ImageRgb32F(b) => (3, float_samples(b.as_raw().clone())),
         // Rgba32F and any future variant: through the library's float conversion.
         other => (4, float_samples(other.to_rgba32f().into_raw())),
@@ -196,7 +198,7 @@ fn decode_tiff(bytes: &[u8], path: &Path) -> Result<Array3<f32>> {
     let u32_scale = U8_MAX / u32::MAX as f32;
     let data: Vec<f32> = match decoder.read_image().map_err(tiff_error)? {
         DecodingResult::U8(v) => v.into_iter().map(f32::from).collect(),
-        DecodingResult::U16(v) => v.into_iter().map(|v| f32::from(v) * (U8_MAX / U16_MAX)).collect(),
+        DecodingResult::U16(v) => v.into_iter().map(|v| f32::from(v) * U16_SCALE).collect(),
         DecodingResult::U32(v) => v.into_iter().map(|v| v as f32 * u32_scale).collect(),
         DecodingResult::F32(v) => float_samples(v),
         DecodingResult::F64(v) => float_samples(v.into_iter().map(|v| v as f32).collect()),
