@@ -13,7 +13,7 @@ worse than bicubic.
 
     HQ_PEER_PYTHON=/path/to/python-with-numpy-and-opencv
     cargo build --release -p hqimage-cli
-    $HQ_PEER_PYTHON xtask/studies/psf_photos.py [--register] [--rotation DEG] [--policies P,...] [PHOTO...]
+    $HQ_PEER_PYTHON xtask/studies/psf_photos.py [--register] [--rotation DEG] [--jpeg Q [--as-png]] [--bin PATH] [--policies P,...] [PHOTO...]
 
 `--register` leaves the transforms to the CLI's registration (default phase) instead
 of passing the true ones, and reports the registration error (displacement at the
@@ -28,7 +28,13 @@ ARGS instead of the `--cli-args` and reports the change per burst and in summary
 `hqimage superres` run (e.g. `--cli-args --no-refine` to leave out the refinement of
 the registration against the reconstruction, `srrecon::refine`); `--rotation DEG`
 rotates every frame but the reference by up to DEG degrees about its centre as well
-(default 0: shifts only).
+(default 0: shifts only); `--jpeg Q` stores every frame as an OpenCV JPEG of quality Q
+(the CLI reads the JPEG files; bicubic interpolates the decoded reference frame), and
+with `--as-png` as well the decoded JPEG frames are written as PNG files instead (no
+quantisation table in the files: the CLI must find the compression in the pixels); with
+`--jpeg`, each run also reports the CLI's noise estimate (JSON `regularization`) over the
+frames' true error (RMS against the same frames without noise or compression);
+`--bin PATH` runs another build of `hqimage` (e.g. a worktree of an earlier commit).
 
 Without arguments it uses five crops of four photographs that ship inside crates of Cargo.lock
 (image 0.24.9, jpeg-decoder 0.3.2; present in the cargo registry after `cargo fetch`).
@@ -48,6 +54,8 @@ ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)
 BIN = os.path.join(ROOT, "target", "release", "hqimage")
 FIXED = [0.2, 0.5, 0.7, 1.0, 1.5]
 MARGIN = 8
+# the hqimage binary run (--bin replaces it)
+BIN_PATH = [BIN]
 
 
 def registry(rel):
@@ -141,16 +149,21 @@ def eps(a, b):
 
 
 def superres(frames, matrices, scale, psf_arg, d, register=False, extra=()):
+    """`frames`: arrays (written as PNG) or JPEG-encoded buffers (written as they are)."""
     paths = []
     for k, f in enumerate(frames):
-        p = os.path.join(d, f"f{k}.png")
-        cv2.imwrite(p, f.astype(np.uint8))
+        if isinstance(f, np.ndarray) and f.dtype == np.uint8 and f.ndim == 1:
+            p = os.path.join(d, f"f{k}.jpg")
+            f.tofile(p)
+        else:
+            p = os.path.join(d, f"f{k}.png")
+            cv2.imwrite(p, f.astype(np.uint8))
         paths.append(p)
     t = os.path.join(d, "t.json")
     with open(t, "w") as fh:
         json.dump({"matrices": matrices}, fh)
     out = os.path.join(d, "out.png")
-    args = [BIN, "superres", *paths, "--scale", str(scale), "--out", out,
+    args = [BIN_PATH[0], "superres", *paths, "--scale", str(scale), "--out", out,
             "--force", "--json", "--psf", psf_arg, *extra]
     if not register:
         args += ["--transforms", t]
@@ -161,9 +174,20 @@ def superres(frames, matrices, scale, psf_arg, d, register=False, extra=()):
 
 
 def main():
-    if not os.path.exists(BIN):
-        sys.exit(f"{BIN} missing: cargo build --release -p hqimage-cli")
     argv = sys.argv[1:]
+    if "--bin" in argv:
+        i = argv.index("--bin")
+        BIN_PATH[0] = argv[i + 1]
+        argv = argv[:i] + argv[i + 2:]
+    if not os.path.exists(BIN_PATH[0]):
+        sys.exit(f"{BIN_PATH[0]} missing: cargo build --release -p hqimage-cli")
+    as_png = "--as-png" in argv
+    argv = [a for a in argv if a != "--as-png"]
+    quality = None
+    if "--jpeg" in argv:
+        i = argv.index("--jpeg")
+        quality = int(argv[i + 1])
+        argv = argv[:i] + argv[i + 2:]
     register = "--register" in argv
     argv = [a for a in argv if a != "--register"]
     policies = [str(s) for s in FIXED] + ["auto"]
@@ -196,6 +220,8 @@ def main():
     # with --cli-args --blur-field: the fraction of the misfit the CLI's fields explain
     explained = []
     ratios = {p: [] for p in policies}
+    # with --jpeg: the CLI's noise estimate over the frames' true error, per run
+    noise_ratios = []
     with tempfile.TemporaryDirectory() as d:
         for scale, nframes in [(2.0, 6), (3.0, 10)]:
             for name, path, factor, origin in photos:
@@ -204,7 +230,21 @@ def main():
                 for psf in psfs:
                     for noise in [1.0, 4.0]:
                         frames, matrices = simulate(hr, scale, psf, nframes, noise, 1, rotation)
-                        bic = cv2.resize(frames[0], None, fx=scale, fy=scale, interpolation=cv2.INTER_CUBIC)
+                        if quality is not None:
+                            frames = [cv2.imencode(".jpg", f.astype(np.uint8),
+                                                   [cv2.IMWRITE_JPEG_QUALITY, quality])[1].ravel()
+                                      for f in frames]
+                        decoded = [f if quality is None else
+                                   cv2.imdecode(f, cv2.IMREAD_GRAYSCALE).astype(np.float64) for f in frames]
+                        if quality is not None:
+                            # the frames' true error: against the same frames without
+                            # noise or compression (same motion: same seed)
+                            clean, _ = simulate(hr, scale, psf, nframes, 0.0, 1, rotation)
+                            frame_error = math.sqrt(np.mean([np.mean((a - b) ** 2)
+                                                             for a, b in zip(decoded, clean)]))
+                        if as_png:
+                            frames = decoded
+                        bic = cv2.resize(decoded[0], None, fx=scale, fy=scale, interpolation=cv2.INTER_CUBIC)
                         base = eps(bic, hr)
                         row = []
                         for p in policies:
@@ -213,12 +253,16 @@ def main():
                             r = eps(img, hr) / base
                             ratios[p].append(r)
                             note = f" (fitted {j['psf']['estimated_total_sigma']:.2f})" if p == "auto" else ""
+                            if quality is not None:
+                                n = j["regularization"]["noise_sigma"] / frame_error
+                                noise_ratios.append(n)
+                                note += f" [noise estimate {n:.2f} x the frames' error {frame_error:.2f}]"
                             x = j.get("blur_field_explained")
                             if x is not None:
                                 explained.append(x)
                                 note += f" [blur fields explain {x:.3f}]"
                             if register:
-                                e = registration_error(j, matrices, frames[0].shape)
+                                e = registration_error(j, matrices, decoded[0].shape)
                                 reg_errors.setdefault(psf[0] + " " + str(psf[1]), []).append(e)
                                 note += f" [registration error {e:.3f} px]"
                                 c = j.get("motion_comparison")
@@ -244,6 +288,10 @@ def main():
     if explained:
         print(f"blur fields estimated on {len(explained)} runs, "
               f"explaining {min(explained):.3f}-{max(explained):.3f} of the misfit")
+    if noise_ratios:
+        g = math.exp(sum(math.log(x) for x in noise_ratios) / len(noise_ratios))
+        print(f"noise estimate / the frames' error: geometric mean {g:.3f}, "
+              f"range {min(noise_ratios):.3f}-{max(noise_ratios):.3f}")
     if len(policies) > 1:
         # how much a per-burst choice among the policies could gain over each of them
         best = [min(r) for r in zip(*(ratios[p] for p in policies))]

@@ -42,6 +42,15 @@
 //! (`srrecon::refine`; JSON `refinement`: accepted, motion in LR pixels, residuals);
 //! supplied transforms are used as given.
 //!
+//! Frames read from JPEG files: their compression error is noise to the
+//! reconstruction, but the high-pass noise estimate cannot see it (the quantiser
+//! removed the high frequencies it looks at), so the coarsest luminance quantisation
+//! table of the files is read and the noise estimate includes the error it implies
+//! (`srrecon::compression`; JSON `jpeg`: how many frames are JPEG files and the RMS
+//! quantisation step). Frames compressed and then stored without loss (PNG made from
+//! JPEG) are recognised by the steps their pixels show, with the same effect
+//! (`srrecon::noise`). `--noise` overrides both.
+//!
 //! Colour: by default the luma (BT.601 Y) is reconstructed with the multi-frame method
 //! and the chroma (Cb, Cr) of the reference frame is up-scaled bicubically, since the
 //! eye sees detail mostly in luma; `--channels all` reconstructs R, G and B each with
@@ -52,6 +61,7 @@ use std::time::Instant;
 
 use clap::{Args, ValueEnum};
 use imaging::geometry::Transform;
+use imaging::jpeg::QuantTable;
 use imaging::warp::Interpolation;
 use imaging::{ColorImage, Image, Model};
 use ndarray::{Array3, Axis};
@@ -255,6 +265,25 @@ fn classify(e: srrecon::Error) -> CliError {
     }
 }
 
+/// The coarsest luminance quantisation table among the frames that are JPEG files
+/// (largest mean square step) and how many frames are: the noise estimate then
+/// includes the compression error (`srrecon::compression`).
+fn coarsest_jpeg_table(frames: &[PathBuf]) -> CliResult<Option<(QuantTable, usize)>> {
+    let mut found: Option<(QuantTable, usize)> = None;
+    for p in frames {
+        let table =
+            imaging::io::load_jpeg_quantization(p).map_err(|e| CliError::input("cannot read frame", e))?;
+        if let Some(t) = table {
+            found = Some(match found {
+                Some((best, n)) if best.mean_square_step() >= t.mean_square_step() => (best, n + 1),
+                Some((_, n)) => (t, n + 1),
+                None => (t, 1),
+            });
+        }
+    }
+    Ok(found)
+}
+
 /// Runs `hqimage superres`.
 pub fn run(args: &SuperresArgs) -> CliResult<()> {
     if !(args.scale.is_finite() && args.scale > 1.0) {
@@ -332,6 +361,10 @@ pub fn run(args: &SuperresArgs) -> CliResult<()> {
             Solver::Map(m)
         }
     };
+    let jpeg = coarsest_jpeg_table(&args.frames)?;
+    if let Some((table, _)) = jpeg {
+        cfg = cfg.with_jpeg_quantization(table);
+    }
     let pipeline = Pipeline::new(cfg.clone());
     let t0 = Instant::now();
     let pb = crate::progress::bar(grey.len() as u64, "super-resolving");
@@ -468,6 +501,10 @@ pub fn run(args: &SuperresArgs) -> CliResult<()> {
                 "kept_translation": c.kept_translation,
             })),
             "regularization": map,
+            "jpeg": jpeg.map(|(table, frames)| serde_json::json!({
+                "frames": frames,
+                "rms_step": table.mean_square_step().sqrt(),
+            })),
             "blur_field_explained": luma.reconstruction.blur_field_explained,
             "iterations": luma.reconstruction.solve.iterations,
             "frames": frames,

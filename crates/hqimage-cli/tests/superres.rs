@@ -15,6 +15,16 @@ fn scratch(name: &str) -> support::Scratch {
     support::Scratch::new("hqimage-sr", name)
 }
 
+/// Six quarter-pixel shifts (LR px) that cover the x2 grid's phases.
+const SIX_SHIFTS: [(f64, f64); 6] = [
+    (0.0, 0.0),
+    (0.5, 0.0),
+    (0.0, 0.5),
+    (0.5, 0.5),
+    (0.25, 0.75),
+    (0.75, 0.25),
+];
+
 /// Four 48x40 frames of a scene seen at quarter-pixel shifts, with their true matrices.
 fn burst(dir: &std::path::Path) -> (Vec<PathBuf>, PathBuf, imaging::Image) {
     lit_burst(dir, &[1.0; 4])
@@ -196,14 +206,7 @@ fn superres_estimates_the_psf_by_default() {
     // foliage scene: the former fixed default PSF (sigma 1 HR px) over-sharpens it
     let d = scratch("blind-psf");
     let hr = imaging::scenes::render(imaging::scenes::Scene::Foliage, (128, 160), 5).unwrap();
-    let shifts = [
-        (0.0, 0.0),
-        (0.5, 0.0),
-        (0.0, 0.5),
-        (0.5, 0.5),
-        (0.25, 0.75),
-        (0.75, 0.25),
-    ];
+    let shifts = SIX_SHIFTS;
     let (frames, t) = write_burst(&d, &hr, &shifts, &imaging::resample::Psf::None, &[1.0; 6]);
     let inner = ndarray::s![8..120, 8..152];
     let run = |extra: &[&str]| superres_rmse(&frames, &t, &d, extra, &hr, 8);
@@ -370,4 +373,45 @@ fn superres_weighs_the_model_against_translations_on_aliased_bursts() {
     ] {
         assert!(run(off)["motion_comparison"].is_null(), "{off:?}");
     }
+}
+
+#[test]
+fn superres_counts_the_jpeg_compression_error_as_noise() {
+    let d = scratch("jpeg");
+    let hr = imaging::scenes::render(imaging::scenes::Scene::Buildings, (128, 128), 4).unwrap();
+    let shifts = SIX_SHIFTS;
+    let psf = imaging::resample::Psf::Gaussian { sigma: 1.0 };
+    let (pngs, t) = write_burst(&d, &hr, &shifts, &psf, &[1.0; 6]);
+    // each frame as a JPEG file, and the very pixels it decodes to as a PNG file
+    let (mut jpegs, mut copies) = (Vec::new(), Vec::new());
+    for (k, p) in pngs.iter().enumerate() {
+        let lr = imaging::io::load_grey(p).unwrap();
+        let noisy = imaging::noise::add_gaussian_noise(lr.view(), 1.5, k as u64).unwrap();
+        let bytes = imaging::io::encode_grey_jpeg(noisy.view(), 70).unwrap();
+        let (j, c) = (d.join(format!("j{k}.jpg")), d.join(format!("c{k}.png")));
+        std::fs::write(&j, &bytes).unwrap();
+        let decoded = imaging::io::load_grey(&j).unwrap();
+        imaging::io::save_grey(&c, decoded.view(), imaging::io::BitDepth::Eight).unwrap();
+        jpegs.push(j);
+        copies.push(c);
+    }
+    let args = ["--psf", "1.0"];
+    let (vj, ej) = superres_rmse(&jpegs, &t, &d, &args, &hr, 8);
+    // the same pixels without the file's table: the steps are found in the pixels
+    let (vc, ec) = superres_rmse(&copies, &t, &d, &args, &hr, 8);
+    // the sensor noise alone, as a user who knows it would give it
+    let (_, en) = superres_rmse(&jpegs, &t, &d, &["--psf", "1.0", "--noise", "1.5"], &hr, 8);
+    assert_eq!(vj["jpeg"]["frames"], 6);
+    assert!(vj["jpeg"]["rms_step"].as_f64().is_some_and(|s| s > 1.0));
+    assert!(vc["jpeg"].is_null());
+    let noise = |v: &serde_json::Value| v["regularization"]["noise_sigma"].as_f64().unwrap();
+    let (nj, nc) = (noise(&vj), noise(&vc));
+    assert!(
+        nj > 2.0 && (nc / nj - 1.0).abs() < 0.25,
+        "noise: JPEG files {nj}, PNG copies {nc}"
+    );
+    assert!(
+        ej < 0.95 * en && ec < 0.95 * en,
+        "JPEG files {ej}, PNG copies {ec}, --noise 1.5 {en}"
+    );
 }

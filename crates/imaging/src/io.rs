@@ -284,6 +284,14 @@ pub fn load_color(path: impl AsRef<Path>) -> Result<ColorImage> {
     Ok(samples_to_color(decode_samples(&read_file(path)?, path)?))
 }
 
+/// The luminance quantisation table of a JPEG file ([`crate::jpeg::luma_quantization`]);
+/// `None` for files of other formats and JPEG files without a DCT table.
+///
+/// Errors: [`Error::Io`] if the file cannot be read.
+pub fn load_jpeg_quantization(path: impl AsRef<Path>) -> Result<Option<crate::jpeg::QuantTable>> {
+    Ok(crate::jpeg::luma_quantization(&read_file(path.as_ref())?))
+}
+
 /// `v` (0..255 scale) as an 8-bit code: clamp to `0..=255`, round to nearest.
 #[inline]
 pub fn to_u8(v: f32) -> u8 {

@@ -47,6 +47,7 @@ pub mod geometry;
 pub mod illumination;
 pub mod image;
 pub mod io;
+pub mod jpeg;
 pub mod metrics;
 pub mod noise;
 pub mod resample;

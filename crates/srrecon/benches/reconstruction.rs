@@ -5,7 +5,7 @@
 //! per-frame illumination compensation), and the recommended reconstruction with blind per-frame blur fields (`ReconstructionConfig::blur_field`)
 //! or with its BTV constant cross-validated over the frames
 //! (`MapConfig::cross_validation`); the blind PSF estimate (`srrecon::blind_psf`)
-//! alone and the CLI's default path, the recommended pipeline with it and with the
+//! alone, the noise estimate (with and without the search for JPEG quantisation) and the CLI's default path, the recommended pipeline with it and with the
 //! registration refinement (`srrecon::refine`, which these blurred bursts do not
 //! trigger), and that pipeline with the refinement forced, as on a sharp burst.
 
@@ -15,7 +15,9 @@ use imaging::resample::Psf;
 use imaging::scenes::{Scene, render};
 use srrecon::blind_psf::{BlindPsfConfig, estimate_blur};
 use srrecon::blur_field::BlurFieldConfig;
+use srrecon::compression::Detection;
 use srrecon::map::{CrossValidation, MapConfig};
+use srrecon::noise::{NoiseConfig, estimate_noise};
 use srrecon::operator::OperatorConfig;
 use srrecon::refine::RefineConfig;
 use srrecon::{Pipeline, PipelineConfig, ReconstructionConfig, Solver, reconstruct};
@@ -139,6 +141,23 @@ fn bench(c: &mut Criterion) {
         g.bench_function(name, |b| {
             b.iter(|| estimate_blur(&refs, scale, None, &cfg).unwrap())
         });
+    }
+    g.finish();
+    // the noise estimate, with the search for JPEG quantisation in the pixels (the
+    // default) and without it
+    let mut g = c.benchmark_group("noise_estimate");
+    for (name, lr, scale) in CASES {
+        let (frames, _) = burst(lr, scale);
+        let refs: Vec<_> = frames.iter().collect();
+        for (variant, detect_jpeg) in [("", Some(Detection::default())), ("_no_jpeg_detection", None)] {
+            let cfg = NoiseConfig {
+                detect_jpeg,
+                ..Default::default()
+            };
+            g.bench_function(format!("{name}{variant}"), |b| {
+                b.iter(|| estimate_noise(&refs, &cfg).unwrap())
+            });
+        }
     }
     g.finish();
     // the CLI's default (refinement only on sharp bursts, which these are not), and

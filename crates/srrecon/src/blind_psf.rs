@@ -151,6 +151,14 @@ pub struct BlindPsfConfig {
     /// Bound of the fitted width by the sharpest textured tile (module docs); `None`
     /// leaves the whole-frame fit alone. Default `Some(TileBound::default())`.
     pub tiles: Option<TileBound>,
+    /// How the noise level is estimated when [`estimate_blur`] is not given one. The
+    /// spectrum fit's noise floor is searched below the high-pass estimate (what the
+    /// periodogram's finest frequencies show); the tiles' texture test compares with
+    /// the full estimate, which includes the compression error of JPEG frames
+    /// ([`NoiseConfig::jpeg`], [`NoiseConfig::detect_jpeg`]), so that block edges do
+    /// not pass for sharp texture.
+    /// Default [`NoiseConfig::default()`].
+    pub noise: NoiseConfig,
 }
 
 /// Parameters of the sharpest-tile bound of [`estimate_blur`] (module docs).
@@ -200,6 +208,7 @@ impl Default for BlindPsfConfig {
             exponent_step: 0.1,
             deblur_fraction: 0.7,
             tiles: Some(TileBound::default()),
+            noise: NoiseConfig::default(),
         }
     }
 }
@@ -368,10 +377,10 @@ pub fn estimate_blur(
         None => {
             // the single-frame estimate reads fine aliased texture as noise, so it is
             // an upper bound: the floor is fitted below it
-            let s = estimate_noise(&usable, &NoiseConfig::default())?.sigma;
-            let (q, top) = (noise_floor(0.0), noise_floor(s));
+            let est = estimate_noise(&usable, &config.noise)?;
+            let (q, top) = (noise_floor(0.0), noise_floor(est.high_pass_sigma));
             let floors = FLOOR_FRACTIONS.iter().map(|t| q + (top - q) * t).collect();
-            (s, floors)
+            (est.sigma, floors)
         }
     };
 

@@ -29,7 +29,9 @@
 //! - [`map`] (**recommended**, [`Solver::recommended`], the CLI's default): regularised
 //!   MAP — Huber data term, BTV plus a Gaussian smoothness prior — with the weights
 //!   chosen automatically by empirical Bayes from the frames' noise level
-//!   ([`noise::estimate_noise`]: robust MAD of a second-difference high-pass) and the
+//!   ([`noise::estimate_noise`]: robust MAD of a second-difference high-pass; for
+//!   frames decoded from JPEG, the compression error of [`compression`], from the
+//!   files' quantisation table or the steps found in the pixels) and the
 //!   initial estimate's difference statistics (the smoothness prior gains weight on
 //!   smooth scenes whose differences are near Gaussian, fractal texture, measured by
 //!   their kurtosis and correlation: [`map::SmoothScenes`]), solved to convergence by
@@ -116,6 +118,7 @@
 pub mod baseline;
 pub mod blind_psf;
 pub mod blur_field;
+pub mod compression;
 mod descent;
 pub mod error;
 pub mod frames;

@@ -22,9 +22,24 @@
 //! near the frames' Nyquist frequency make it err high (about 20 % at σ = 1 on the
 //! thesis's synthetic scenes, 3 % at σ = 6); frames from real optics are blurred, so
 //! their finest detail is mostly noise.
+//!
+//! # JPEG frames
+//!
+//! JPEG compression removes the high frequencies this estimator looks at, noise
+//! included, so on decoded JPEG frames it finds far less than the frames' error
+//! (on photograph bursts about a quarter of it at quality 75, 0.7 at quality 90;
+//! [`crate::compression`], "Measured"). Given the files' luminance
+//! quantisation table ([`NoiseConfig::jpeg`]), the estimate is the compression-aware
+//! error level of [`crate::compression`] instead, built on the high-pass estimate,
+//! which is kept as [`NoiseEstimate::high_pass_sigma`]. Without a table, frames that
+//! were compressed and then stored without loss (a PNG made from a JPEG) are
+//! recognised by their DCT coefficients lying on the lattices of the steps
+//! ([`NoiseConfig::detect_jpeg`], on by default), and the steps found serve instead.
 
 use imaging::Image;
+use imaging::jpeg::QuantTable;
 
+use crate::compression::{Detection, detect_quantization, detected_error_sigma, jpeg_error_sigma};
 use crate::error::{Error, Result};
 use crate::frames::check_image;
 
@@ -43,6 +58,16 @@ pub struct NoiseConfig {
     pub clip_high: f32,
     /// Fewer usable 3x3 windows than this is an error. Default 16.
     pub min_windows: usize,
+    /// Luminance quantisation table of the JPEG files the frames were decoded from
+    /// ([`imaging::io::load_jpeg_quantization`]; the coarsest one for frames from
+    /// several files): the estimate then includes the compression error (module
+    /// docs). Default `None`.
+    pub jpeg: Option<QuantTable>,
+    /// Without [`NoiseConfig::jpeg`], look for JPEG quantisation in the frames' pixels
+    /// ([`detect_quantization`]: frames compressed, then stored without loss) and
+    /// include the error of the steps found. Default `Some(Detection::default())`;
+    /// `None`: frames taken as free of compression.
+    pub detect_jpeg: Option<Detection>,
 }
 
 impl Default for NoiseConfig {
@@ -51,6 +76,8 @@ impl Default for NoiseConfig {
             clip_low: 0.0,
             clip_high: 255.0,
             min_windows: 16,
+            jpeg: None,
+            detect_jpeg: Some(Detection::default()),
         }
     }
 }
@@ -58,8 +85,13 @@ impl Default for NoiseConfig {
 /// The result of [`estimate_noise`].
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct NoiseEstimate {
-    /// Estimated standard deviation of the per-pixel noise, grey levels.
+    /// Estimated standard deviation of the per-pixel noise, grey levels: the error of
+    /// the frames against the scene, JPEG compression included when its table is given
+    /// or its steps are found.
     pub sigma: f64,
+    /// The high-pass (Immerkær) estimate alone: what the frames' finest detail shows.
+    /// Equal to `sigma` for frames without JPEG compression.
+    pub high_pass_sigma: f64,
     /// Number of 3x3 windows (interior pixels) the estimate is based on.
     pub windows: usize,
 }
@@ -108,8 +140,16 @@ pub fn estimate_noise(frames: &[&Image], config: &NoiseConfig) -> Result<NoiseEs
         });
     }
     let integral = frames.iter().all(|f| f.iter().all(|v| v.fract() == 0.0));
+    let high_pass_sigma = median(&mut coeffs, integral) / (MASK_NORM * MAD_TO_SIGMA);
+    let compressed = match (config.jpeg, &config.detect_jpeg) {
+        (Some(table), _) => jpeg_error_sigma(frames, &table, high_pass_sigma),
+        (None, Some(detection)) => detect_quantization(frames, detection)
+            .and_then(|steps| detected_error_sigma(frames, &steps, high_pass_sigma)),
+        (None, None) => None,
+    };
     Ok(NoiseEstimate {
-        sigma: median(&mut coeffs, integral) / (MASK_NORM * MAD_TO_SIGMA),
+        sigma: compressed.map_or(high_pass_sigma, |s| s.max(high_pass_sigma)),
+        high_pass_sigma,
         windows,
     })
 }

@@ -40,6 +40,9 @@ use crate::system::System;
 use crate::window::{crop_hr, window};
 
 /// The reconstruction algorithm.
+// a plain parameter value, copied once per reconstruction: the map variant's size
+// (it carries the noise estimate's JPEG table) costs nothing worth boxing it for
+#[allow(clippy::large_enum_variant)]
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Solver {
     /// Least squares / maximum likelihood (eq 2.36), by CG or steepest descent.

@@ -677,3 +677,93 @@ fn cross_validation_on_a_window_chooses_like_the_whole_burst() {
     assert!((0.5..=2.0).contains(&ratio), "{ratio}");
     assert!(windowed < 1.03 * whole, "{windowed} vs {whole}");
 }
+
+/// Frames decoded from JPEG: with the files' quantisation table the noise estimate
+/// follows the frames' real error against the scene (the high-pass estimate sees a
+/// fraction of it), and the reconstruction, regularised for that level, is closer to
+/// the truth than with the high-pass level; so it is with the steps found in the
+/// pixels alone (the default), as for JPEG frames stored as PNG.
+#[test]
+fn jpeg_frames_are_regularised_for_their_compression_error() {
+    for (scene_kind, seed) in [(Scene::Foliage, 21), (Scene::Buildings, 22)] {
+        let hr = render(scene_kind, (160, 160), seed).unwrap();
+        for quality in [60u8, 85] {
+            let model = ForwardModel {
+                frames: 8,
+                scale: 2.0,
+                psf: Psf::Gaussian { sigma: 1.0 },
+                noise_sigma: 1.5,
+                jpeg_quality: Some(quality),
+                seed,
+                ..Default::default()
+            };
+            let sim = model.simulate(hr.view()).unwrap();
+            // the same motion without noise or compression: the frames' error
+            let clean = ForwardModel {
+                noise_sigma: 0.0,
+                jpeg_quality: None,
+                quantize: false,
+                ..model
+            }
+            .simulate(hr.view())
+            .unwrap();
+            let (mut sq, mut n) = (0.0, 0usize);
+            for (f, c) in sim.frames.iter().zip(&clean.frames) {
+                sq += f
+                    .iter()
+                    .zip(c)
+                    .map(|(a, b)| f64::from(a - b).powi(2))
+                    .sum::<f64>();
+                n += f.len();
+            }
+            let error = (sq / n as f64).sqrt();
+            let bytes = imaging::io::encode_grey_jpeg(sim.frames[0].view(), quality).unwrap();
+            let table = imaging::jpeg::luma_quantization(&bytes).unwrap();
+            let refs: Vec<&Image> = sim.frames.iter().collect();
+            let with = NoiseConfig {
+                jpeg: Some(table),
+                ..Default::default()
+            };
+            let est = estimate_noise(&refs, &with).unwrap();
+            eprintln!(
+                "{scene_kind:?} q{quality}: frame error {error:.2}, estimate {:.2}, high-pass {:.2}",
+                est.sigma, est.high_pass_sigma
+            );
+            assert!((0.7..1.5).contains(&(est.sigma / error)), "{est:?} vs {error}");
+            assert!(est.high_pass_sigma < 0.75 * error, "{est:?} vs {error}");
+
+            let transforms: Vec<Transform> = sim.truth.iter().map(|t| t.transform).collect();
+            let solve = |noise| {
+                let cfg = ReconstructionConfig {
+                    operator: OperatorConfig {
+                        scale: 2.0,
+                        psf: Psf::Gaussian { sigma: 1.0 },
+                        ..Default::default()
+                    },
+                    solver: Solver::Map(MapConfig {
+                        noise: NoiseLevel::Estimate(noise),
+                        ..Default::default()
+                    }),
+                    ..Default::default()
+                };
+                let rec = reconstruct(&sim.frames, &transforms, 0, &cfg).unwrap();
+                rmse_inner(&rec.image, &hr, MARGIN)
+            };
+            // with the table, with the steps found in the pixels (the default), and with
+            // the high-pass level alone
+            let aware = solve(with);
+            let detected = solve(NoiseConfig::default());
+            let plain = solve(NoiseConfig {
+                detect_jpeg: None,
+                ..Default::default()
+            });
+            let bic = rmse_inner(&bicubic(sim.frames[0].view(), 2.0).unwrap(), &hr, MARGIN);
+            eprintln!(
+                "  eps_re: table {aware:.3}, detected {detected:.3}, high-pass {plain:.3}, bicubic {bic:.3}"
+            );
+            for e in [aware, detected] {
+                assert!(e < 0.97 * plain && e < bic, "{e} vs {plain}, bicubic {bic}");
+            }
+        }
+    }
+}
