@@ -40,6 +40,9 @@ fn burst(lr: (usize, usize), scale: f64) -> (Vec<imaging::Image>, Vec<imaging::T
     (sim.frames, sim.truth.iter().map(|t| t.transform).collect())
 }
 
+/// JPEG quality of the compressed frames of the `noise_estimate` group.
+const JPEG_QUALITY: u8 = 85;
+
 const CASES: [(&str, (usize, usize), f64); 2] = [
     ("8x128x96_x2.2", (96, 128), 2.2),
     ("8x512x512_x2", (512, 512), 2.0),
@@ -158,6 +161,17 @@ fn bench(c: &mut Criterion) {
                 b.iter(|| estimate_noise(&refs, &cfg).unwrap())
             });
         }
+        // JPEG frames: the steps found, the kept fractions counted, the noise before
+        // compression bounded and the compression error estimated
+        let jpegs: Vec<_> = frames
+            .iter()
+            .map(|f| imaging::noise::jpeg_round_trip(f.view(), JPEG_QUALITY).unwrap())
+            .collect();
+        let refs: Vec<_> = jpegs.iter().collect();
+        let cfg = NoiseConfig::default();
+        g.bench_function(format!("{name}_jpeg_frames"), |b| {
+            b.iter(|| estimate_noise(&refs, &cfg).unwrap())
+        });
     }
     g.finish();
     // the CLI's default (refinement only on sharp bursts, which these are not), and

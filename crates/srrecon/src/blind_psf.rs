@@ -88,6 +88,21 @@
 //! fit per tile: 33 instead of 25 ms for 8 frames of 128 x 96, about 108 ms either way
 //! for 8 of 512 x 512 (`cargo bench -p srrecon -- blind_psf`).
 //!
+//! # JPEG frames
+//!
+//! The quantiser zeroes most of the finest coefficients, noise included, so the
+//! high-pass noise estimate of decoded JPEG frames is far below the noise their
+//! periodogram still shows where the quantiser kept coefficients; a floor capped by
+//! it reads that noise as scene detail, and the fit comes out narrow (photograph
+//! bursts at ×2, quality 90, noise σ 4, blur σ 2 HR px: total widths of 0–0.8 fitted
+//! on the five crops, 1.0–1.95 now). For such
+//! frames ([`NoiseConfig::jpeg`], or steps found in the pixels) the floor is searched
+//! up to the noise of the kept coefficients
+//! ([`crate::compression::surviving_noise_sigma`]), on a finer grid near it. On the
+//! photographs study with JPEG frames (`psf_photos.py --jpeg 90 --policies auto`)
+//! this, with the noise level of [`crate::compression`], took `eps_re` / bicubic from
+//! 0.777 (17 bursts above bicubic) to 0.744 (4 above); table in [`crate::compression`].
+//!
 //! How far the estimate is from the best width: choosing per burst the best of the
 //! study's policies (`--psf` 0.2, 0.5, 0.7, 1.0, 1.5 and auto; `xtask/studies/psf_photos.py`
 //! without arguments, line "best policy per burst") would give the photographs 0.602
@@ -112,6 +127,24 @@ const QUANTISATION_VARIANCE: f64 = 1.0 / 12.0;
 /// Noise floors tried when the noise level is estimated: fractions of the way from
 /// the quantisation floor to the single-frame estimate's variance.
 const FLOOR_FRACTIONS: [f64; 7] = [0.0, 1.0 / 32.0, 1.0 / 16.0, 1.0 / 8.0, 0.25, 0.5, 1.0];
+/// [`FLOOR_FRACTIONS`] for JPEG frames, whose top is the noise read from the
+/// coefficients the quantiser kept ([`crate::compression::surviving_noise_sigma`]):
+/// finer steps near it, since the periodogram of such frames lies above that noise
+/// where kept coefficients add their rounding error and below it where the quantiser
+/// zeroed the finest ones, so the floor that fits lies between half of it and all.
+const COMPRESSED_FLOOR_FRACTIONS: [f64; 11] = [
+    0.0,
+    1.0 / 32.0,
+    1.0 / 16.0,
+    1.0 / 8.0,
+    0.25,
+    0.375,
+    0.5,
+    0.625,
+    0.75,
+    0.875,
+    1.0,
+];
 /// Smallest frame side the periodogram is taken of, LR pixels.
 const MIN_SIDE: usize = 16;
 /// Trial amplitudes of the coarse search per grid point, either side of the start.
@@ -152,11 +185,14 @@ pub struct BlindPsfConfig {
     /// leaves the whole-frame fit alone. Default `Some(TileBound::default())`.
     pub tiles: Option<TileBound>,
     /// How the noise level is estimated when [`estimate_blur`] is not given one. The
-    /// spectrum fit's noise floor is searched below the high-pass estimate (what the
-    /// periodogram's finest frequencies show); the tiles' texture test compares with
-    /// the full estimate, which includes the compression error of JPEG frames
-    /// ([`NoiseConfig::jpeg`], [`NoiseConfig::detect_jpeg`]), so that block edges do
-    /// not pass for sharp texture.
+    /// spectrum fit's noise floor is searched below
+    /// [`crate::noise::NoiseEstimate::white_sigma`]: the high-pass estimate, or for
+    /// JPEG frames the noise of the coefficients the quantiser kept, which is what
+    /// their periodogram shows (with a finer grid of floors near it). The tiles'
+    /// texture test compares with the compression error at the high-pass noise level
+    /// ([`crate::noise::NoiseEstimate::lower_sigma`]; [`NoiseConfig::jpeg`],
+    /// [`NoiseConfig::detect_jpeg`]), so that block edges do not pass for sharp
+    /// texture while the sharp tiles of soft scenes still count.
     /// Default [`NoiseConfig::default()`].
     pub noise: NoiseConfig,
 }
@@ -376,11 +412,18 @@ pub fn estimate_blur(
         }
         None => {
             // the single-frame estimate reads fine aliased texture as noise, so it is
-            // an upper bound: the floor is fitted below it
+            // an upper bound: the floor is fitted below it (for JPEG frames below the
+            // noise of the kept coefficients: the high-pass figure misses the noise
+            // the quantiser zeroed at the finest frequencies, the periodogram not)
             let est = estimate_noise(&usable, &config.noise)?;
-            let (q, top) = (noise_floor(0.0), noise_floor(est.high_pass_sigma));
-            let floors = FLOOR_FRACTIONS.iter().map(|t| q + (top - q) * t).collect();
-            (est.sigma, floors)
+            let (q, top) = (noise_floor(0.0), noise_floor(est.white_sigma));
+            let fractions: &[f64] = if est.white_sigma > est.high_pass_sigma {
+                &COMPRESSED_FLOOR_FRACTIONS
+            } else {
+                &FLOOR_FRACTIONS
+            };
+            let floors = fractions.iter().map(|t| q + (top - q) * t).collect();
+            (est.lower_sigma, floors)
         }
     };
 
@@ -392,7 +435,10 @@ pub fn estimate_blur(
             reason: "too few frequencies in the band for a blind PSF estimate",
         })?;
     // the texture test needs the noise level itself: the given one, or the
-    // single-frame estimate (an upper bound, so the test errs towards fewer tiles)
+    // single-frame estimate (an upper bound, so the test errs towards fewer tiles;
+    // for JPEG frames the compression error with the high-pass noise level, whose
+    // block edges the tiles' Laplacian sees — the upper bound of the noise before
+    // compression would leave out the sharp tiles of soft scenes)
     let texture_noise = noise_floor(noise_sigma).sqrt();
     let (sharpest_tile_sigma, bounded) = match &config.tiles {
         Some(t) => {
@@ -857,6 +903,52 @@ mod tests {
                     .map_or(est.total_sigma, |t| est.total_sigma.min(1.3 * t));
                 assert!((est.psf_sigma - 0.7 * bounded).abs() < 1e-12, "{est:?}");
                 assert!(est.psf_sigma >= 0.8 * 0.7 * est.total_sigma, "{est:?}");
+            }
+        }
+    }
+
+    /// JPEG frames: the quantiser zeroed the finest frequencies, noise included, so
+    /// the high-pass noise level is far below what the periodogram shows of the
+    /// noise, and a floor capped by it reads the noise that survived as scene detail
+    /// (too narrow a blur). With the steps found in the pixels (the default) the floor
+    /// is searched up to the noise of the kept coefficients. Measured (σ 1 at quality
+    /// 95, 1.5 and 2 at 90 and 75, noise 4): aware 0.95, 1.30, 1.40, 1.70, 1.45; taken
+    /// as uncompressed 0.95, 0.80, 1.10, 0.00, 0.85.
+    #[test]
+    fn the_blur_of_jpeg_frames_is_not_read_as_sharp_detail() {
+        for (sigma, quality) in [(1.0, 95u8), (1.5, 90), (1.5, 75), (2.0, 90), (2.0, 75)] {
+            let model = ForwardModel {
+                frames: 6,
+                scale: 2.0,
+                psf: Psf::Gaussian { sigma },
+                noise_sigma: 4.0,
+                jpeg_quality: Some(quality),
+                seed: 5,
+                ..Default::default()
+            };
+            let frames = model.simulate(power_law_scene(384, 13).view()).unwrap().frames;
+            let refs: Vec<&Image> = frames.iter().collect();
+            let aware = estimate_blur(&refs, 2.0, None, &BlindPsfConfig::default()).unwrap();
+            let unaware = BlindPsfConfig {
+                noise: NoiseConfig {
+                    detect_jpeg: None,
+                    ..Default::default()
+                },
+                ..Default::default()
+            };
+            let plain = estimate_blur(&refs, 2.0, None, &unaware).unwrap();
+            println!(
+                "sigma {sigma} q{quality}: aware {:.2} (floor {:.2}), as uncompressed {:.2} (floor {:.2})",
+                aware.total_sigma, aware.noise_sigma, plain.total_sigma, plain.noise_sigma
+            );
+            let error = aware.total_sigma - sigma;
+            assert!((-0.6..=0.3).contains(&error), "σ {sigma} q{quality}: {aware:?}");
+            // at quality 95 little is lost, and the two agree
+            if quality < 95 {
+                assert!(
+                    plain.total_sigma < aware.total_sigma - 0.25,
+                    "σ {sigma} q{quality}: {plain:?} vs {aware:?}"
+                );
             }
         }
     }

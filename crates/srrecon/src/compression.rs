@@ -32,8 +32,20 @@
 //! the data say nothing of `λ`; what was lost there is taken to be the white noise,
 //! `z = σ_w²`. Every `z` is capped at `q² / 12`. The orthonormal DCT keeps energy, so the
 //! per-pixel error variance is the mean of `e` over the 64 coefficients.
-//! `σ_w` is the high-pass estimate of the decoded frames ([`crate::noise`]), a lower
-//! bound of the noise before compression.
+//!
+//! # The noise before compression
+//!
+//! `σ_w` is the noise that survived. The high-pass estimate of [`crate::noise`] is a
+//! lower bound of it: it looks at the finest frequencies, which the quantiser zeroes.
+//! The kept fractions say more: a coefficient of step `q` that a fraction `p` of the
+//! blocks keep has, if Gaussian of spread `s`, `P(|c| >= q / 2) = p`, so
+//! `s = q / (2 Φ⁻¹(1 - p / 2))` — the noise's spread plus the scene's at that
+//! frequency. [`surviving_noise_sigma`] takes a low quantile of `s` over the
+//! coefficients whose kept fraction is informative, and `σ_w` is the larger of the
+//! two estimates ([`crate::noise::NoiseEstimate::white_sigma`]). On the photograph
+//! bursts below it brings the noise estimate from 0.67–0.75 of the frames' error to
+//! above it at sensor noise σ 4, quality 90 (the high-pass figure saw 2.0–2.6 grey
+//! levels of noise 4).
 //!
 //! # Steps found in the pixels
 //!
@@ -50,21 +62,31 @@
 //! `xtask/studies/psf_photos.py --jpeg Q [--as-png] --policies auto` (120 bursts of
 //! five photograph crops at x2 and x3, blur none to σ 2 HR px or area averaging, noise
 //! σ 1 and 4, OpenCV's simulator and encoder; the CLI with the true transforms and its
-//! default `--psf auto`), before (`--bin` a build without this module) and after:
+//! default `--psf auto`). Three builds: none of this module (`--bin` of an earlier
+//! build); the error model with `σ_w` the high-pass estimate; and `σ_w` as now, the
+//! larger of it and [`surviving_noise_sigma`], which also lifts the blind PSF's
+//! spectrum floor ([`crate::blind_psf`]).
 //!
 //! | frames | noise estimate / frames' error, geometric mean (range) | `eps_re` / bicubic, geometric mean (worst, bursts above bicubic) |
 //! |---|---|---|
-//! | JPEG files, quality 75 | 0.268 (0.063–2.08) → 1.067 (0.70–2.08) | 1.058 (3.04, 74) → 0.853 (1.56, 17) |
-//! | JPEG files, quality 90 | 0.717 (0.23–4.86) → 1.136 (0.67–4.86) | 0.826 (1.76, 26) → 0.777 (1.38, 17) |
-//! | JPEG files, quality 95 | 1.168 (0.34–8.40) → 1.417 (0.77–8.40) | 0.734 (1.46, 6) → 0.704 (1.46, 3) |
-//! | quality 75, stored as PNG (steps found in the pixels) | — | 1.058 (3.04, 74) → 0.853 (1.56, 17) |
-//! | quality 90, stored as PNG | 0.718 → — | 0.826 (1.76, 27) → 0.777 (1.38, 17) |
-//! | PNG, never compressed | unchanged | 0.668 (1.23, 3) → the same, every burst |
+//! | JPEG files, quality 75 | 0.268 (0.063–2.08) → 1.067 (0.70–2.08) → 1.437 (1.14–2.14) | 1.058 (3.04, 74) → 0.853 (1.56, 17) → 0.827 (1.57, 12) |
+//! | JPEG files, quality 90 | 0.717 (0.23–4.86) → 1.136 (0.67–4.86) → 1.370 (0.86–4.86) | 0.826 (1.76, 26) → 0.777 (1.38, 17) → 0.744 (1.26, 4) |
+//! | JPEG files, quality 95 | 1.168 (0.34–8.40) → 1.417 (0.77–8.40) → 1.541 (1.01–8.40) | 0.734 (1.46, 6) → 0.704 (1.46, 3) → 0.695 (1.46, 3) |
+//! | quality 75, stored as PNG (steps found in the pixels) | — | 1.058 (3.04, 74) → 0.853 (1.56, 17) → 0.827 (1.57, 12) |
+//! | quality 90, stored as PNG | 0.718 → — → 1.365 | 0.826 (1.76, 27) → 0.777 (1.38, 17) → 0.744 (1.26, 4) |
+//! | PNG, never compressed | unchanged | 0.668 (1.23, 3): the same, every burst, in all three |
 //!
 //! (The largest ratios of the estimate, 2–8.4, are sharp bursts whose fine texture
-//! the high-pass estimate itself reads as noise, before and after; at quality 95,
-//! where little is lost, the added rounding error tips more bursts above their true
-//! level, and the result still gains.)
+//! the high-pass estimate itself reads as noise, in all three. The estimate now errs
+//! high: the noise before compression is bounded from above, and where the scene
+//! outweighs the noise in every coefficient the quantiser kept the bound is loose;
+//! the reconstruction still gains, as block artefacts are not white and take more
+//! regularisation than white noise of the same RMS. A draft that took the lower
+//! quartile of the per-coefficient spreads instead of their minimum, and the full
+//! estimate in the blind PSF's tile test, gave 0.827, 0.735 and 0.697 with estimates
+//! 1.57, 1.49 and 1.64 times the error; the minimum is the bound the inequality
+//! gives, and reconstructs the forward-model bursts of `srrecon/tests/map.rs` better
+//! on three of four.)
 //!
 //! Colour JPEG files are encoded as YCbCr; the luma of the decoded RGB
 //! ([`imaging::io::load_grey`], BT.601 weights) is the file's Y channel up to rounding,
@@ -176,55 +198,192 @@ fn truncated_laplacian_mean_square(lambda: f64, a: f64) -> f64 {
     integral / (1.0 - tail)
 }
 
-/// The error model of the module docs.
-fn error_sigma(frames: &[&Image], steps: &[u16; COEFFS], white_sigma: f64) -> Option<f64> {
-    if !(white_sigma.is_finite() && white_sigma >= 0.0) {
-        return None;
-    }
-    let (kept, blocks) = for_each_block(
-        frames,
-        1,
-        || ([0u64; COEFFS], 0u64),
-        |(kept, n), coeffs, _| {
-            for ((k, &c), q) in kept.iter_mut().zip(coeffs).zip(steps) {
-                if c.abs() >= 0.5 * f64::from(*q) {
-                    *k += 1;
+/// How many blocks of a burst keep each coefficient under a quantisation table (its
+/// magnitude at least half the step): what [`jpeg_error_sigma`] and
+/// [`surviving_noise_sigma`] are computed from, counted once for both.
+#[derive(Debug, Clone, PartialEq)]
+pub struct KeptFractions {
+    kept: [u64; COEFFS],
+    blocks: u64,
+    steps: [u16; COEFFS],
+}
+
+impl KeptFractions {
+    /// Counts over every whole 8 x 8 block of `frames` (from each frame's origin);
+    /// `None` without one.
+    pub fn count(frames: &[&Image], table: &QuantTable) -> Option<Self> {
+        let steps = *table.steps();
+        let (kept, blocks) = for_each_block(
+            frames,
+            1,
+            || ([0u64; COEFFS], 0u64),
+            |(kept, n), coeffs, _| {
+                for ((k, &c), q) in kept.iter_mut().zip(coeffs).zip(&steps) {
+                    if c.abs() >= 0.5 * f64::from(*q) {
+                        *k += 1;
+                    }
                 }
-            }
-            *n += 1;
-        },
-        |(mut a, n), (b, m)| {
-            a.iter_mut().zip(b).for_each(|(x, y)| *x += y);
-            (a, n + m)
-        },
-    );
-    if blocks == 0 {
-        return None;
+                *n += 1;
+            },
+            |(mut a, n), (b, m)| {
+                a.iter_mut().zip(b).for_each(|(x, y)| *x += y);
+                (a, n + m)
+            },
+        );
+        (blocks > 0).then_some(Self { kept, blocks, steps })
     }
-    let white = white_sigma * white_sigma;
-    let total: f64 = kept
-        .iter()
-        .zip(steps)
-        .map(|(&k, &q)| {
-            let q = f64::from(q);
-            let rounding = q * q / 12.0;
-            let p = k as f64 / blocks as f64;
-            let lost = if k == 0 {
-                white
-            } else if k < blocks {
-                truncated_laplacian_mean_square(-2.0 * p.ln() / q, 0.5 * q)
-            } else {
-                0.0
-            };
-            p * (rounding + white) + (1.0 - p) * lost.min(rounding)
-        })
-        .sum();
-    Some((total / COEFFS as f64).sqrt())
+
+    /// The error model of the module docs, given the noise before compression
+    /// (see [`jpeg_error_sigma`]); `None` unless `white_sigma` is finite and `>= 0`.
+    pub fn error_sigma(&self, white_sigma: f64) -> Option<f64> {
+        if !(white_sigma.is_finite() && white_sigma >= 0.0) {
+            return None;
+        }
+        let white = white_sigma * white_sigma;
+        let total: f64 = self
+            .kept
+            .iter()
+            .zip(&self.steps)
+            .map(|(&k, &q)| {
+                let q = f64::from(q);
+                let rounding = q * q / 12.0;
+                let p = k as f64 / self.blocks as f64;
+                let lost = if k == 0 {
+                    white
+                } else if k < self.blocks {
+                    truncated_laplacian_mean_square(-2.0 * p.ln() / q, 0.5 * q)
+                } else {
+                    0.0
+                };
+                p * (rounding + white) + (1.0 - p) * lost.min(rounding)
+            })
+            .sum();
+        Some((total / COEFFS as f64).sqrt())
+    }
+
+    /// The bound of [`surviving_noise_sigma`].
+    pub fn surviving_noise_sigma(&self) -> Option<f64> {
+        let n = self.blocks as f64;
+        let bounds: Vec<f64> = self
+            .kept
+            .iter()
+            .zip(&self.steps)
+            .skip(1)
+            .filter(|&(&k, _)| {
+                k >= MIN_SURVIVAL_BLOCKS && self.blocks.saturating_sub(k) >= MIN_SURVIVAL_BLOCKS
+            })
+            .map(|(&k, &q)| {
+                let p = k as f64 / n;
+                // the fraction's upper confidence limit, so that each bound holds
+                let p = (p + SURVIVAL_CONFIDENCE * (p * (1.0 - p) / n).sqrt()).min(1.0 - 0.5 / n);
+                0.5 * f64::from(q) / -normal_quantile(0.5 * p)
+            })
+            .collect();
+        if bounds.len() < MIN_SURVIVAL_COEFFS {
+            return None;
+        }
+        bounds.into_iter().reduce(f64::min)
+    }
+}
+
+/// Fewest blocks that must keep, and fewest that must zero, a coefficient for its kept
+/// fraction to enter [`surviving_noise_sigma`]: fractions near 0 or 1 say little of
+/// the spread.
+const MIN_SURVIVAL_BLOCKS: u64 = 20;
+/// Fewest coefficients [`surviving_noise_sigma`] needs.
+const MIN_SURVIVAL_COEFFS: usize = 4;
+/// Standard errors added to each kept fraction in [`surviving_noise_sigma`]: the
+/// bounds hold at that confidence, and their minimum is not biased low by the
+/// fractions' sampling error.
+const SURVIVAL_CONFIDENCE: f64 = 2.0;
+
+/// `Φ⁻¹(p)`, the standard normal quantile, for `0 < p < 1` (Acklam's rational
+/// approximation; relative error below 1.2e-9).
+fn normal_quantile(p: f64) -> f64 {
+    const A: [f64; 6] = [
+        -3.969_683_028_665_376e1,
+        2.209_460_984_245_205e2,
+        -2.759_285_104_469_687e2,
+        1.383_577_518_672_69e2,
+        -3.066_479_806_614_716e1,
+        2.506_628_277_459_239,
+    ];
+    const B: [f64; 5] = [
+        -5.447_609_879_822_406e1,
+        1.615_858_368_580_409e2,
+        -1.556_989_798_598_866e2,
+        6.680_131_188_771_972e1,
+        -1.328_068_155_288_572e1,
+    ];
+    const C: [f64; 6] = [
+        -7.784_894_002_430_293e-3,
+        -3.223_964_580_411_365e-1,
+        -2.400_758_277_161_838,
+        -2.549_732_539_343_734,
+        4.374_664_141_464_968,
+        2.938_163_982_698_783,
+    ];
+    const D: [f64; 4] = [
+        7.784_695_709_041_462e-3,
+        3.224_671_290_700_398e-1,
+        2.445_134_137_142_996,
+        3.754_408_661_907_416,
+    ];
+    const TAIL: f64 = 0.024_25;
+    let poly = |c: &[f64], x: f64| c.iter().fold(0.0, |acc, &k| acc * x + k);
+    let tail = |p: f64| {
+        let q = (-2.0 * p.ln()).sqrt();
+        poly(&C, q) / (poly(&D, q) * q + 1.0)
+    };
+    if p < TAIL {
+        tail(p)
+    } else if p > 1.0 - TAIL {
+        -tail(1.0 - p)
+    } else {
+        let q = p - 0.5;
+        let r = q * q;
+        poly(&A, r) * q / (poly(&B, r) * r + 1.0)
+    }
+}
+
+/// An upper bound of the noise the frames carried before compression (standard
+/// deviation, grey levels), read from how often each coefficient survived the
+/// quantiser. A coefficient of step `q` that a fraction `p` of the blocks keep would,
+/// were it Gaussian of spread `s`, have `P(|c| >= q / 2) = p`, so
+/// `s = q / (2 Φ⁻¹(1 - p / 2))`. The coefficient is scene plus noise, and for
+/// Gaussian noise independent of the scene `P(|S + N| >= t) >= P(|N| >= t)` whatever
+/// the scene (Anderson's inequality), so each `s` bounds the noise from above; the
+/// estimate is the tightest bound over the AC coefficients that at least 20 blocks
+/// keep and 20 zero, each `p` taken at its upper confidence limit (two standard
+/// errors). Unlike the high-pass estimate of [`crate::noise`] (a lower bound on JPEG
+/// frames) it sees the noise of the coefficients the quantiser kept, where the
+/// high-pass filter looks at the finest ones, which JPEG zeroes. It meets the noise
+/// where the noise dominates some kept coefficients (0.94–0.99 times σ 4 at quality
+/// 90 on blurred procedural scenes) and errs high where the scene outweighs it in
+/// every one (1.59–2.32 times σ 2 at quality 75; the test
+/// `surviving_noise_bounds_the_sensor_noise`). `None` with fewer than 4 such
+/// coefficients or no whole block.
+///
+/// ```
+/// use imaging::jpeg::QuantTable;
+/// use srrecon::compression::surviving_noise_sigma;
+/// // white noise of σ 4 around mid-grey under steps of 10: each coefficient keeps
+/// // P(|N(0, 4²)| >= 5) = 21 % of the blocks, and that reads back as σ 4
+/// let flat = ndarray::Array2::from_elem((256, 256), 128.0f32);
+/// let noisy = imaging::noise::add_gaussian_noise(flat.view(), 4.0, 7).unwrap();
+/// let table = QuantTable::new([10; 64]).unwrap();
+/// let s = surviving_noise_sigma(&[&noisy], &table).unwrap();
+/// assert!((s - 4.0).abs() < 0.25, "{s}");
+/// ```
+pub fn surviving_noise_sigma(frames: &[&Image], table: &QuantTable) -> Option<f64> {
+    KeptFractions::count(frames, table)?.surviving_noise_sigma()
 }
 
 /// The standard deviation of the error between `frames`, decoded from JPEG files
-/// quantised by `table`, and the scene (module docs), given `white_sigma`, the
-/// high-pass noise estimate of the frames (grey levels). `None` when no frame holds a
+/// quantised by `table`, and the scene (module docs), given `white_sigma`, the noise
+/// before compression (grey levels; [`crate::noise::NoiseEstimate::white_sigma`]:
+/// the larger of the high-pass estimate and [`surviving_noise_sigma`]; the high-pass
+/// estimate alone is a lower bound). `None` when no frame holds a
 /// whole 8 x 8 block or `white_sigma` is not finite and `>= 0`.
 ///
 /// ```
@@ -238,7 +397,10 @@ fn error_sigma(frames: &[&Image], steps: &[u16; COEFFS], white_sigma: f64) -> Op
 /// assert!((s - ((12.0 + 1.0 + 63.0) / 64.0f64).sqrt()).abs() < 1e-9);
 /// ```
 pub fn jpeg_error_sigma(frames: &[&Image], table: &QuantTable, white_sigma: f64) -> Option<f64> {
-    error_sigma(frames, table.steps(), white_sigma)
+    if !(white_sigma.is_finite() && white_sigma >= 0.0) {
+        return None;
+    }
+    KeptFractions::count(frames, table)?.error_sigma(white_sigma)
 }
 
 /// Parameters of [`detect_quantization`].
@@ -415,6 +577,26 @@ mod tests {
     use imaging::noise::{add_gaussian_noise, quantize_u8};
     use imaging::scenes::{Scene, render};
 
+    /// Buildings, Foliage and Mixed, `side` x `side`, blurred by a Gaussian of `blur`
+    /// pixels as by optics.
+    fn blurred_scenes(side: usize, seed: u64, blur: f64) -> Vec<(Scene, Image)> {
+        [Scene::Buildings, Scene::Foliage, Scene::Mixed]
+            .into_iter()
+            .map(|scene| {
+                let sharp = render(scene, (side, side), seed).unwrap();
+                (scene, imaging::blur::gaussian_blur(sharp.view(), blur).unwrap())
+            })
+            .collect()
+    }
+
+    /// `frame` through a JPEG file of `quality`: the file's table and the decoded
+    /// pixels.
+    fn compress(frame: &Image, quality: u8) -> (QuantTable, Image) {
+        let bytes = imaging::io::encode_grey_jpeg(frame.view(), quality).unwrap();
+        let table = imaging::jpeg::luma_quantization(&bytes).unwrap();
+        (table, imaging::io::decode_grey(&bytes).unwrap())
+    }
+
     #[test]
     fn the_dct_is_orthonormal() {
         let c = dct_matrix();
@@ -452,21 +634,14 @@ mod tests {
     #[test]
     fn the_estimate_follows_the_true_compression_error() {
         use crate::noise::{NoiseConfig, estimate_noise};
-        for (k, scene) in [Scene::Buildings, Scene::Foliage, Scene::Mixed]
-            .into_iter()
-            .enumerate()
-        {
-            let sharp = render(scene, (128, 128), 3).unwrap();
-            let clean = imaging::blur::gaussian_blur(sharp.view(), 1.0).unwrap();
+        for (k, (scene, clean)) in blurred_scenes(128, 3, 1.0).into_iter().enumerate() {
             let noisy = quantize_u8(
                 add_gaussian_noise(clean.view(), 1.5, 10 + k as u64)
                     .unwrap()
                     .view(),
             );
             for quality in [50u8, 75, 90] {
-                let bytes = imaging::io::encode_grey_jpeg(noisy.view(), quality).unwrap();
-                let table = imaging::jpeg::luma_quantization(&bytes).unwrap();
-                let decoded = imaging::io::decode_grey(&bytes).unwrap();
+                let (table, decoded) = compress(&noisy, quality);
                 let truth = (decoded
                     .iter()
                     .zip(clean.iter())
@@ -495,6 +670,78 @@ mod tests {
     }
 
     #[test]
+    fn normal_quantile_matches_known_values() {
+        for (p, z) in [
+            (0.5, 0.0),
+            (0.975, 1.959_963_984_540_054),
+            (0.841_344_746_068_543, 1.0),
+            (1e-3, -3.090_232_306_167_813_6),
+            (1e-6, -4.753_424_308_822_899),
+        ] {
+            let got = normal_quantile(p);
+            assert!((got - z).abs() < 1e-8 * z.abs().max(1.0), "{p}: {got} vs {z}");
+            assert!(
+                (normal_quantile(1.0 - p) + z).abs() < 1e-7 * z.abs().max(1.0),
+                "{p}"
+            );
+        }
+    }
+
+    /// The noise read from the kept fractions bounds the sensor noise of JPEG frames
+    /// from above (blurred procedural scenes, noise σ 2 and 4, qualities 75 and 90),
+    /// and meets it where the noise dominates the coefficients the quantiser kept
+    /// (σ 4 at quality 90), while the high-pass estimate sees a fraction of it.
+    /// Measured: surviving / σ 1.11–2.32 at σ 2, 0.94–1.20 at σ 4 (0.94–0.99 at
+    /// quality 90); high-pass / σ 0.13–0.42.
+    #[test]
+    fn surviving_noise_bounds_the_sensor_noise() {
+        use crate::noise::{NoiseConfig, estimate_noise};
+        for (k, (scene, clean)) in blurred_scenes(192, 5, 1.5).into_iter().enumerate() {
+            for sigma in [2.0, 4.0] {
+                let noisy = quantize_u8(
+                    add_gaussian_noise(clean.view(), sigma, 20 + k as u64)
+                        .unwrap()
+                        .view(),
+                );
+                for quality in [75u8, 90] {
+                    let (table, decoded) = compress(&noisy, quality);
+                    let high_pass = estimate_noise(&[&decoded], &NoiseConfig::default())
+                        .unwrap()
+                        .high_pass_sigma;
+                    let ratio = surviving_noise_sigma(&[&decoded], &table).unwrap() / sigma;
+                    eprintln!(
+                        "{scene:?} σ {sigma} q{quality}: surviving / σ {ratio:.2}, high-pass / σ {:.2}",
+                        high_pass / sigma
+                    );
+                    let bounds = if sigma == 4.0 && quality == 90 {
+                        0.9..1.15
+                    } else {
+                        0.9..3.0
+                    };
+                    assert!(bounds.contains(&ratio), "{scene:?} σ {sigma} q{quality}: {ratio}");
+                    assert!(
+                        high_pass < 0.5 * sigma,
+                        "{scene:?} σ {sigma} q{quality}: {high_pass}"
+                    );
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn too_few_informative_coefficients_give_no_surviving_noise() {
+        let t = QuantTable::new([8; 64]).unwrap();
+        // every AC coefficient of a flat frame is zeroed: no kept fraction informs
+        let flat = Image::from_elem((64, 64), 90.0);
+        assert_eq!(surviving_noise_sigma(&[&flat], &t), None);
+        assert_eq!(
+            surviving_noise_sigma(&[&Image::from_elem((7, 30), 10.0)], &t),
+            None
+        );
+        assert_eq!(surviving_noise_sigma(&[], &t), None);
+    }
+
+    #[test]
     fn no_whole_block_or_a_bad_noise_level_gives_none() {
         let t = QuantTable::new([8; 64]).unwrap();
         let small = Image::from_elem((7, 30), 10.0);
@@ -514,9 +761,7 @@ mod tests {
             let clean = render(scene, (96, 128), 7).unwrap();
             let noisy = quantize_u8(add_gaussian_noise(clean.view(), 1.0, k as u64).unwrap().view());
             for quality in [40u8, 75, 92] {
-                let bytes = imaging::io::encode_grey_jpeg(noisy.view(), quality).unwrap();
-                let table = imaging::jpeg::luma_quantization(&bytes).unwrap();
-                let decoded = imaging::io::decode_grey(&bytes).unwrap();
+                let (table, decoded) = compress(&noisy, quality);
                 let found = detect_quantization(&[&decoded], &Detection::default())
                     .unwrap_or_else(|| panic!("{scene:?} q{quality}: no steps found"));
                 for (i, (q, &t)) in found.steps.iter().zip(table.steps()).enumerate() {

@@ -30,16 +30,19 @@
 //! (on photograph bursts about a quarter of it at quality 75, 0.7 at quality 90;
 //! [`crate::compression`], "Measured"). Given the files' luminance
 //! quantisation table ([`NoiseConfig::jpeg`]), the estimate is the compression-aware
-//! error level of [`crate::compression`] instead, built on the high-pass estimate,
-//! which is kept as [`NoiseEstimate::high_pass_sigma`]. Without a table, frames that
-//! were compressed and then stored without loss (a PNG made from a JPEG) are
-//! recognised by their DCT coefficients lying on the lattices of the steps
-//! ([`NoiseConfig::detect_jpeg`], on by default), and the steps found serve instead.
+//! error level of [`crate::compression`] instead, built on the noise before
+//! compression ([`NoiseEstimate::white_sigma`]: the larger of the high-pass estimate,
+//! kept as [`NoiseEstimate::high_pass_sigma`], and the noise read from how often the
+//! quantiser kept each coefficient, [`crate::compression::surviving_noise_sigma`]).
+//! Without a table, frames that were compressed and then stored without loss (a PNG
+//! made from a JPEG) are recognised by their DCT coefficients lying on the lattices
+//! of the steps ([`NoiseConfig::detect_jpeg`], on by default), and the steps found
+//! serve instead.
 
 use imaging::Image;
 use imaging::jpeg::QuantTable;
 
-use crate::compression::{Detection, detect_quantization, detected_error_sigma, jpeg_error_sigma};
+use crate::compression::{Detection, KeptFractions, detect_quantization};
 use crate::error::{Error, Result};
 use crate::frames::check_image;
 
@@ -89,9 +92,18 @@ pub struct NoiseEstimate {
     /// the frames against the scene, JPEG compression included when its table is given
     /// or its steps are found.
     pub sigma: f64,
+    /// The same error with the noise before compression at its lower bound, the
+    /// high-pass estimate (`sigma` takes [`NoiseEstimate::white_sigma`], an upper
+    /// bound): the frames' error lies between the two. Equal to `sigma` for frames
+    /// without JPEG compression.
+    pub lower_sigma: f64,
     /// The high-pass (Immerkær) estimate alone: what the frames' finest detail shows.
     /// Equal to `sigma` for frames without JPEG compression.
     pub high_pass_sigma: f64,
+    /// The noise before compression: for JPEG frames the larger of the high-pass
+    /// estimate and the level read from the coefficients the quantiser kept
+    /// ([`crate::compression::surviving_noise_sigma`]); `high_pass_sigma` otherwise.
+    pub white_sigma: f64,
     /// Number of 3x3 windows (interior pixels) the estimate is based on.
     pub windows: usize,
 }
@@ -141,15 +153,27 @@ pub fn estimate_noise(frames: &[&Image], config: &NoiseConfig) -> Result<NoiseEs
     }
     let integral = frames.iter().all(|f| f.iter().all(|v| v.fract() == 0.0));
     let high_pass_sigma = median(&mut coeffs, integral) / (MASK_NORM * MAD_TO_SIGMA);
-    let compressed = match (config.jpeg, &config.detect_jpeg) {
-        (Some(table), _) => jpeg_error_sigma(frames, &table, high_pass_sigma),
-        (None, Some(detection)) => detect_quantization(frames, detection)
-            .and_then(|steps| detected_error_sigma(frames, &steps, high_pass_sigma)),
+    let table = match (config.jpeg, &config.detect_jpeg) {
+        (Some(table), _) => Some(table),
+        (None, Some(detection)) => detect_quantization(frames, detection).map(|steps| steps.table()),
         (None, None) => None,
     };
+    let fractions = table.and_then(|t| KeptFractions::count(frames, &t));
+    let white_sigma = fractions
+        .as_ref()
+        .and_then(KeptFractions::surviving_noise_sigma)
+        .map_or(high_pass_sigma, |s| s.max(high_pass_sigma));
+    let error = |white: f64| {
+        fractions
+            .as_ref()
+            .and_then(|f| f.error_sigma(white))
+            .map_or(high_pass_sigma, |s| s.max(high_pass_sigma))
+    };
     Ok(NoiseEstimate {
-        sigma: compressed.map_or(high_pass_sigma, |s| s.max(high_pass_sigma)),
+        sigma: error(white_sigma),
+        lower_sigma: error(high_pass_sigma),
         high_pass_sigma,
+        white_sigma,
         windows,
     })
 }

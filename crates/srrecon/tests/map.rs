@@ -679,10 +679,16 @@ fn cross_validation_on_a_window_chooses_like_the_whole_burst() {
 }
 
 /// Frames decoded from JPEG: with the files' quantisation table the noise estimate
-/// follows the frames' real error against the scene (the high-pass estimate sees a
-/// fraction of it), and the reconstruction, regularised for that level, is closer to
-/// the truth than with the high-pass level; so it is with the steps found in the
-/// pixels alone (the default), as for JPEG frames stored as PNG.
+/// is at least the frames' real error against the scene and at most twice it (the
+/// noise before compression is bounded from above, [`surviving_noise_sigma`]; the
+/// high-pass estimate sees a fraction of it), and the reconstruction, regularised for
+/// that level, is closer to the truth than with the high-pass level; so it is with the
+/// steps found in the pixels alone (the default), as for JPEG frames stored as PNG.
+/// Measured (estimate / error): Foliage 1.72 and 1.20, Buildings 1.79 and 1.44 at
+/// qualities 60 and 85; `eps_re` 13.87 / 12.22 and 15.54 / 12.43 against 17.74 /
+/// 13.49 and 23.20 / 15.38 with the high-pass level.
+///
+/// [`surviving_noise_sigma`]: srrecon::compression::surviving_noise_sigma
 #[test]
 fn jpeg_frames_are_regularised_for_their_compression_error() {
     for (scene_kind, seed) in [(Scene::Foliage, 21), (Scene::Buildings, 22)] {
@@ -729,7 +735,7 @@ fn jpeg_frames_are_regularised_for_their_compression_error() {
                 "{scene_kind:?} q{quality}: frame error {error:.2}, estimate {:.2}, high-pass {:.2}",
                 est.sigma, est.high_pass_sigma
             );
-            assert!((0.7..1.5).contains(&(est.sigma / error)), "{est:?} vs {error}");
+            assert!((0.9..2.0).contains(&(est.sigma / error)), "{est:?} vs {error}");
             assert!(est.high_pass_sigma < 0.75 * error, "{est:?} vs {error}");
 
             let transforms: Vec<Transform> = sim.truth.iter().map(|t| t.transform).collect();
