@@ -397,9 +397,6 @@ pub fn surviving_noise_sigma(frames: &[&Image], table: &QuantTable) -> Option<f6
 /// assert!((s - ((12.0 + 1.0 + 63.0) / 64.0f64).sqrt()).abs() < 1e-9);
 /// ```
 pub fn jpeg_error_sigma(frames: &[&Image], table: &QuantTable, white_sigma: f64) -> Option<f64> {
-    if !(white_sigma.is_finite() && white_sigma >= 0.0) {
-        return None;
-    }
     KeptFractions::count(frames, table)?.error_sigma(white_sigma)
 }
 
@@ -642,13 +639,7 @@ mod tests {
             );
             for quality in [50u8, 75, 90] {
                 let (table, decoded) = compress(&noisy, quality);
-                let truth = (decoded
-                    .iter()
-                    .zip(clean.iter())
-                    .map(|(a, b)| f64::from(a - b).powi(2))
-                    .sum::<f64>()
-                    / decoded.len() as f64)
-                    .sqrt();
+                let truth = imaging::metrics::rmse(decoded.view(), clean.view()).unwrap();
                 let white = estimate_noise(&[&decoded], &NoiseConfig::default())
                     .unwrap()
                     .high_pass_sigma;

@@ -176,11 +176,13 @@ impl PipelineConfig {
     /// This configuration for frames decoded from JPEG files whose luminance
     /// quantisation table is `table` ([`imaging::io::load_jpeg_quantization`]; the
     /// coarsest one for frames from several files): the noise level that the map
-    /// solver's automatic weights and the blind PSF estimate's texture test use then
-    /// includes the compression error ([`crate::compression`]). It sets
-    /// [`crate::noise::NoiseConfig::jpeg`] of a map solver that estimates its noise
-    /// level and of [`PipelineConfig::blind_psf`], so call it after choosing them; a
-    /// known noise level and the other solvers are left as they are.
+    /// solver's automatic weights use then includes the compression error, and the
+    /// blind PSF estimate fits its spectrum floor up to the noise before compression
+    /// and tests its tiles' texture against the compression error
+    /// ([`crate::compression`]). It sets [`crate::noise::NoiseConfig::jpeg`] of a map
+    /// solver that estimates its noise level and of [`PipelineConfig::blind_psf`], so
+    /// call it after choosing them; a known noise level and the other solvers are
+    /// left as they are.
     pub fn with_jpeg_quantization(mut self, table: QuantTable) -> Self {
         if let Solver::Map(m) = &mut self.reconstruction.solver
             && let NoiseLevel::Estimate(cfg) = &mut m.noise

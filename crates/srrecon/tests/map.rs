@@ -715,11 +715,7 @@ fn jpeg_frames_are_regularised_for_their_compression_error() {
             .unwrap();
             let (mut sq, mut n) = (0.0, 0usize);
             for (f, c) in sim.frames.iter().zip(&clean.frames) {
-                sq += f
-                    .iter()
-                    .zip(c)
-                    .map(|(a, b)| f64::from(a - b).powi(2))
-                    .sum::<f64>();
+                sq += imaging::metrics::rmse(f.view(), c.view()).unwrap().powi(2) * f.len() as f64;
                 n += f.len();
             }
             let error = (sq / n as f64).sqrt();
