@@ -13,7 +13,7 @@ worse than bicubic.
 
     HQ_PEER_PYTHON=/path/to/python-with-numpy-and-opencv
     cargo build --release -p hqimage-cli
-    $HQ_PEER_PYTHON xtask/studies/psf_photos.py [--register] [--rotation DEG] [--jpeg Q [--as-png]] [--bin PATH] [--policies P,...] [PHOTO...]
+    $HQ_PEER_PYTHON xtask/studies/psf_photos.py [--register] [--rotation DEG] [--jpeg Q [--as-png [--crop-offset]]] [--bin PATH] [--policies P,...] [PHOTO...]
 
 `--register` leaves the transforms to the CLI's registration (default phase) instead
 of passing the true ones, and reports the registration error (displacement at the
@@ -31,7 +31,11 @@ rotates every frame but the reference by up to DEG degrees about its centre as w
 (default 0: shifts only); `--jpeg Q` stores every frame as an OpenCV JPEG of quality Q
 (the CLI reads the JPEG files; bicubic interpolates the decoded reference frame), and
 with `--as-png` as well the decoded JPEG frames are written as PNG files instead (no
-quantisation table in the files: the CLI must find the compression in the pixels); with
+quantisation table in the files: the CLI must find the compression in the pixels), and
+with `--crop-offset` as well every decoded frame of a burst is cropped by the same 1-7
+rows and 1-7 columns from its top-left corner first, as a burst cut out of decoded JPEG
+photographs is, so that the blocks no longer start at the frames' origin (the true
+matrices, the truth and bicubic follow the crop); with
 `--jpeg`, each run also reports the CLI's noise estimate (JSON `regularization`) over the
 frames' true error (RMS against the same frames without noise or compression);
 `--bin PATH` runs another build of `hqimage` (e.g. a worktree of an earlier commit).
@@ -148,6 +152,18 @@ def eps(a, b):
     return math.sqrt(np.mean(d * d))
 
 
+def crop_frames(frames, matrices, hr, clean, scale, seed):
+    """Every frame cut by the same (dy, dx), 1-7 px each, from its top-left corner: the
+    frames, the matrices (x_mov' = x_mov - d, x_ref = x_ref' + d), the truth on the HR
+    grid the cropped reference spans (integer `scale`) and the clean frames."""
+    dy, dx = (int(v) for v in np.random.default_rng(seed).integers(1, 8, 2))
+    t = np.array([[1.0, 0.0, dx], [0.0, 1.0, dy], [0.0, 0.0, 1.0]])
+    ti = np.array([[1.0, 0.0, -dx], [0.0, 1.0, -dy], [0.0, 0.0, 1.0]])
+    s = int(round(scale))
+    return ([f[dy:, dx:] for f in frames], [(ti @ np.array(m) @ t).tolist() for m in matrices],
+            hr[s * dy:, s * dx:], [f[dy:, dx:] for f in clean])
+
+
 def superres(frames, matrices, scale, psf_arg, d, register=False, extra=()):
     """`frames`: arrays (written as PNG) or JPEG-encoded buffers (written as they are)."""
     paths = []
@@ -183,6 +199,8 @@ def main():
         sys.exit(f"{BIN_PATH[0]} missing: cargo build --release -p hqimage-cli")
     as_png = "--as-png" in argv
     argv = [a for a in argv if a != "--as-png"]
+    crop_offset = "--crop-offset" in argv
+    argv = [a for a in argv if a != "--crop-offset"]
     quality = None
     if "--jpeg" in argv:
         i = argv.index("--jpeg")
@@ -222,6 +240,8 @@ def main():
     ratios = {p: [] for p in policies}
     # with --jpeg: the CLI's noise estimate over the frames' true error, per run
     noise_ratios = []
+    # bursts so far: seeds --crop-offset
+    burst = 0
     with tempfile.TemporaryDirectory() as d:
         for scale, nframes in [(2.0, 6), (3.0, 10)]:
             for name, path, factor, origin in photos:
@@ -229,6 +249,7 @@ def main():
                 psfs = [("gauss", 0.0), ("gauss", 0.5), ("box", scale), ("gauss", 1.0), ("gauss", 1.5), ("gauss", 2.0)]
                 for psf in psfs:
                     for noise in [1.0, 4.0]:
+                        burst += 1
                         frames, matrices = simulate(hr, scale, psf, nframes, noise, 1, rotation)
                         if quality is not None:
                             frames = [cv2.imencode(".jpg", f.astype(np.uint8),
@@ -242,15 +263,22 @@ def main():
                             clean, _ = simulate(hr, scale, psf, nframes, 0.0, 1, rotation)
                             frame_error = math.sqrt(np.mean([np.mean((a - b) ** 2)
                                                              for a, b in zip(decoded, clean)]))
+                        truth = hr
                         if as_png:
                             frames = decoded
+                            if crop_offset:
+                                frames, matrices, truth, clean = crop_frames(frames, matrices, hr, clean, scale,
+                                                                             burst)
+                                decoded = frames
+                                frame_error = math.sqrt(np.mean([np.mean((a - b) ** 2)
+                                                                 for a, b in zip(decoded, clean)]))
                         bic = cv2.resize(decoded[0], None, fx=scale, fy=scale, interpolation=cv2.INTER_CUBIC)
-                        base = eps(bic, hr)
+                        base = eps(bic, truth)
                         row = []
                         for p in policies:
                             img, j = superres(frames, matrices, scale, p, d, register, extra)
                             dropped += sum(1 for f in j["frames"] if f["dropped"])
-                            r = eps(img, hr) / base
+                            r = eps(img, truth) / base
                             ratios[p].append(r)
                             note = f" (fitted {j['psf']['estimated_total_sigma']:.2f})" if p == "auto" else ""
                             if quality is not None:
@@ -274,7 +302,7 @@ def main():
                                     note += f" [{v}, residual ratio {c['residual_ratio']:.3f}]"
                             if compare is not None:
                                 img2, _ = superres(frames, matrices, scale, p, d, register, compare)
-                                change = r / (eps(img2, hr) / base) - 1.0
+                                change = r / (eps(img2, truth) / base) - 1.0
                                 changes[p].append(change)
                                 note += f" [{100 * change:+.1f} % vs --compare-args]"
                             row.append(f"{p} {r:.3f}{note}")

@@ -48,8 +48,9 @@
 //! table of the files is read and the noise estimate includes the error it implies
 //! (`srrecon::compression`; JSON `jpeg`: how many frames are JPEG files and the RMS
 //! quantisation step). Frames compressed and then stored without loss (PNG made from
-//! JPEG) are recognised by the steps their pixels show, with the same effect
-//! (`srrecon::noise`). `--noise` overrides both.
+//! JPEG, also when cut out of the decoded images at any offset) are recognised by the
+//! steps their pixels show, with the same effect (`srrecon::noise`). `--noise`
+//! overrides both.
 //!
 //! Colour: by default the luma (BT.601 Y) is reconstructed with the multi-frame method
 //! and the chroma (Cb, Cr) of the reference frame is up-scaled bicubically, since the

@@ -414,4 +414,25 @@ fn superres_counts_the_jpeg_compression_error_as_noise() {
         ej < 0.95 * en && ec < 0.95 * en,
         "JPEG files {ej}, PNG copies {ec}, --noise 1.5 {en}"
     );
+    // the copies cut 3 rows and 5 columns in, as a burst cut out of decoded
+    // photographs is: the blocks no longer start at the frames' origin (the shifts
+    // stay the same, the truth moves by the scale times the cut)
+    let (dy, dx) = (3, 5);
+    let cut: Vec<PathBuf> = copies
+        .iter()
+        .enumerate()
+        .map(|(k, c)| {
+            let img = imaging::io::load_grey(c).unwrap();
+            let p = d.join(format!("x{k}.png"));
+            let part = img.slice(ndarray::s![dy.., dx..]).to_owned();
+            imaging::io::save_grey(&p, part.view(), imaging::io::BitDepth::Eight).unwrap();
+            p
+        })
+        .collect();
+    let hr_cut = hr.slice(ndarray::s![2 * dy.., 2 * dx..]).to_owned();
+    let (vx, ex) = superres_rmse(&cut, &t, &d, &args, &hr_cut, 8);
+    let (_, enx) = superres_rmse(&cut, &t, &d, &["--psf", "1.0", "--noise", "1.5"], &hr_cut, 8);
+    let nx = noise(&vx);
+    assert!((nx / nc - 1.0).abs() < 0.1, "noise: cut copies {nx}, copies {nc}");
+    assert!(ex < 0.95 * enx, "cut copies {ex}, with --noise 1.5 {enx}");
 }

@@ -15,7 +15,7 @@ use imaging::resample::Psf;
 use imaging::scenes::{Scene, render};
 use srrecon::blind_psf::{BlindPsfConfig, estimate_blur};
 use srrecon::blur_field::BlurFieldConfig;
-use srrecon::compression::Detection;
+use srrecon::compression::{Detection, search_block_grid};
 use srrecon::map::{CrossValidation, MapConfig};
 use srrecon::noise::{NoiseConfig, estimate_noise};
 use srrecon::operator::OperatorConfig;
@@ -171,6 +171,21 @@ fn bench(c: &mut Criterion) {
         let cfg = NoiseConfig::default();
         g.bench_function(format!("{name}_jpeg_frames"), |b| {
             b.iter(|| estimate_noise(&refs, &cfg).unwrap())
+        });
+        // the same frames cut 3 rows and 5 columns in after decoding: the block grid
+        // found first, the steps looked for on it
+        let cut: Vec<_> = jpegs
+            .iter()
+            .map(|f| f.slice(ndarray::s![3.., 5..]).to_owned())
+            .collect();
+        let refs: Vec<_> = cut.iter().collect();
+        g.bench_function(format!("{name}_cropped_jpeg_frames"), |b| {
+            b.iter(|| estimate_noise(&refs, &cfg).unwrap())
+        });
+        // the search for the grid alone, part of every estimate above but the one
+        // without detection
+        g.bench_function(format!("{name}_block_grid_search"), |b| {
+            b.iter(|| search_block_grid(&refs, &Detection::default()))
         });
     }
     g.finish();

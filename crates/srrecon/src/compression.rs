@@ -92,8 +92,51 @@
 //! ([`imaging::io::load_grey`], BT.601 weights) is the file's Y channel up to rounding,
 //! so the luminance table applies to it. (Reconstructing every RGB channel, the CLI's
 //! `--channels all`, each channel also carries the coarser chroma quantisation, which
-//! the luminance table understates.) Frames cropped or shifted after decoding no
-//! longer have their blocks at the origin; the estimate is then meaningless.
+//! the luminance table understates.)
+//!
+//! # Frames cropped after decoding
+//!
+//! A burst cut out of decoded JPEG images (a region of interest of full photographs)
+//! has its blocks at the cut's offset modulo 8, not at the frames' origin, and blocks
+//! taken from the origin straddle them: no lattice shows, and the estimate would fall
+//! back to the high-pass level. [`find_block_grid`] finds the offset first from the
+//! pixels (the highest frequencies the quantiser zeroed vanish in every row of a block
+//! and in no run of 8 pixels across two), and the detection looks for the steps on that
+//! grid ([`DetectedSteps::grid`], [`crate::noise::NoiseEstimate::jpeg_grid`]). One
+//! grid serves all frames (a burst cut at one offset). The test is of zeros, and
+//! scene structure can favour a phase next to the true one, so the detection tries
+//! the runners-up too ([`GridSearch::candidates`]). `cargo run --release -p srrecon
+//! --example jpeg_grid` (72 bursts of 8 frames of about 128 x 96 from four
+//! photographs, blur σ 0–2 LR px, noise σ 1 and 4, cut by 1–7 rows and columns):
+//!
+//! - never compressed: the margin ([`Detection::min_grid_margin`], 0.015) never
+//!   above 0.010, no steps found;
+//! - quality 90: the best phases right in 71 bursts, with margins of at least 0.027;
+//!   the steps found on the true grid in all 72 (in the other burst the best row was
+//!   the true one's neighbour, margin 0.25, and the runner-up the true one);
+//! - quality 75: the steps found on the true grid in 70; the other two were so smooth
+//!   (blur σ 2 LR px, noise σ 1) that too few coefficients survived for the lattice;
+//! - quality 95: in 34; with noise σ 4 the finest coefficients keep the noise, no
+//!   grid shows, and the frames are taken as not cut. No steps were ever found on a
+//!   wrong grid.
+//!
+//! The CLI on such bursts: `xtask/studies/psf_photos.py --jpeg Q --as-png
+//! --crop-offset --policies auto` (the bursts of "Measured" above, stored as PNG,
+//! every frame of a burst cut by the same 1–7 rows and columns), the build before the
+//! grid search → now:
+//!
+//! | frames cut after decoding | noise estimate / frames' error, geometric mean (range) | `eps_re` / bicubic, geometric mean (worst, bursts above bicubic) |
+//! |---|---|---|
+//! | quality 75 | 0.270 (0.061–1.90) → 1.437 (1.11–2.17) | 1.041 (2.47, 71) → 0.827 (1.69, 11) |
+//! | quality 90 | 0.727 (0.22–4.56) → 1.365 (0.87–4.56) | 0.826 (1.64, 32) → 0.746 (1.73, 6) |
+//! | quality 95 | 1.180 (0.35–7.84) → 1.526 (0.71–7.84) | 0.733 (1.48, 6) → 0.695 (1.48, 2) |
+//!
+//! — the figures of the same bursts uncut (0.827, 0.744, 0.695). Uncut bursts (quality
+//! 90 as PNG, and never compressed) come out the same, burst for burst. The worst
+//! burst at quality 90 is a sharp one that the blind PSF estimate reads as blurred
+//! once the noise level is right (x2 "large", no blur, noise σ 1: 1.73 with a fitted
+//! total width of 1.25, against 1.01 and 1.00 with the high-pass level; uncut 1.18
+//! and 1.35).
 
 use imaging::Image;
 use imaging::jpeg::{ANNEX_K_LUMA, BLOCK, QuantTable};
@@ -132,16 +175,29 @@ fn dct_matrix() -> [[f64; BLOCK]; BLOCK] {
     c
 }
 
-/// The 64 orthonormal DCT-II coefficients (row-major, `v * 8 + u`) of the block at
-/// block row `by`, column `bx`, DC without JPEG's level shift of 128, and whether a
-/// pixel of the block lies at a clipping level of 8-bit data (0 or 255).
+/// Where the 8 x 8 blocks of JPEG compression lie in a frame: the pixel row and
+/// column at which the first whole block starts, each in `0..8`. A JPEG file's blocks
+/// start at its origin ([`BlockGrid::default`]); a frame cropped from the decoded
+/// image afterwards has them at the crop's offset, modulo 8, from its own origin
+/// ([`find_block_grid`]).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Hash)]
+pub struct BlockGrid {
+    /// First row of the first whole block, `0..8`.
+    pub row: usize,
+    /// First column of the first whole block, `0..8`.
+    pub col: usize,
+}
+
+/// The 64 orthonormal DCT-II coefficients (row-major, `v * 8 + u`) of the block whose
+/// top-left pixel is `(y0, x0)` (the block must lie inside `frame`), DC without
+/// JPEG's level shift of 128, and whether a pixel of the block lies at a clipping
+/// level of 8-bit data (0 or 255).
 fn block_coefficients(
     frame: &Image,
-    by: usize,
-    bx: usize,
+    y0: usize,
+    x0: usize,
     c: &[[f64; BLOCK]; BLOCK],
 ) -> ([f64; COEFFS], bool) {
-    let (y0, x0) = (by * BLOCK, bx * BLOCK);
     let block = frame.slice(ndarray::s![y0..y0 + BLOCK, x0..x0 + BLOCK]);
     let clipped = block.iter().any(|&v| v <= CLIP_LOW || v >= CLIP_HIGH);
     // tmp = C B: the block's columns transformed
@@ -161,10 +217,11 @@ fn block_coefficients(
     (out, clipped)
 }
 
-/// Every `stride`-th whole block (row-major within each frame) of every frame,
-/// transformed; `f` sees each block's coefficients and whether it is clipped.
+/// Every `stride`-th whole block of `grid` (row-major within each frame) of every
+/// frame, transformed; `f` sees each block's coefficients and whether it is clipped.
 fn for_each_block<T: Send>(
     frames: &[&Image],
+    grid: BlockGrid,
     stride: usize,
     init: impl Fn() -> T + Sync + Send,
     f: impl Fn(&mut T, &[f64; COEFFS], bool) + Sync + Send,
@@ -175,15 +232,27 @@ fn for_each_block<T: Send>(
         .par_iter()
         .map(|frame| {
             let mut acc = init();
-            let (h, w) = frame.dim();
-            let columns = w / BLOCK;
-            for index in (0..(h / BLOCK) * columns).step_by(stride.max(1)) {
-                let (coeffs, clipped) = block_coefficients(frame, index / columns, index % columns, &c);
+            let (rows, columns) = blocks_in(frame, grid);
+            for index in (0..rows * columns).step_by(stride.max(1)) {
+                let (y0, x0) = (
+                    grid.row + (index / columns) * BLOCK,
+                    grid.col + (index % columns) * BLOCK,
+                );
+                let (coeffs, clipped) = block_coefficients(frame, y0, x0, &c);
                 f(&mut acc, &coeffs, clipped);
             }
             acc
         })
         .reduce(&init, &merge)
+}
+
+/// Whole blocks of `grid` in `frame`: rows and columns of them.
+fn blocks_in(frame: &Image, grid: BlockGrid) -> (usize, usize) {
+    let (h, w) = frame.dim();
+    (
+        h.saturating_sub(grid.row) / BLOCK,
+        w.saturating_sub(grid.col) / BLOCK,
+    )
 }
 
 /// `E[c² | |c| < a]` for a Laplacian of rate `lambda` (`> 0`).
@@ -209,12 +278,19 @@ pub struct KeptFractions {
 }
 
 impl KeptFractions {
-    /// Counts over every whole 8 x 8 block of `frames` (from each frame's origin);
-    /// `None` without one.
+    /// Counts over every whole 8 x 8 block of `frames` from each frame's origin, as
+    /// a JPEG file has them; `None` without one.
     pub fn count(frames: &[&Image], table: &QuantTable) -> Option<Self> {
+        Self::count_on_grid(frames, table, BlockGrid::default())
+    }
+
+    /// [`KeptFractions::count`] over the blocks of `grid` (frames cropped after
+    /// decoding: [`find_block_grid`], [`DetectedSteps::grid`]).
+    pub fn count_on_grid(frames: &[&Image], table: &QuantTable, grid: BlockGrid) -> Option<Self> {
         let steps = *table.steps();
         let (kept, blocks) = for_each_block(
             frames,
+            grid,
             1,
             || ([0u64; COEFFS], 0u64),
             |(kept, n), coeffs, _| {
@@ -417,6 +493,12 @@ pub struct Detection {
     /// At most about this many blocks are examined, evenly spread over the frames, so
     /// that the cost stays bounded on large bursts. Default 4096.
     pub max_blocks: usize,
+    /// Lead of the grid phase [`find_block_grid`] picks over the next, as a share of
+    /// the runs the next leaves non-zero, for blocks away from the frames' origin to
+    /// be looked for. Default 0.015: photograph bursts never compressed reached 0.010
+    /// at most, bursts at quality 90 at least 0.027 ("Frames cropped after decoding"
+    /// in the module docs).
+    pub min_grid_margin: f64,
 }
 
 impl Default for Detection {
@@ -426,6 +508,7 @@ impl Default for Detection {
             max_residual: 0.35,
             min_steps: 8,
             max_blocks: 4096,
+            min_grid_margin: 0.015,
         }
     }
 }
@@ -437,6 +520,8 @@ impl Default for Detection {
 pub struct DetectedSteps {
     /// Row-major like [`QuantTable::steps`]; DC is never detected.
     pub steps: [Option<u16>; COEFFS],
+    /// Where the blocks whose coefficients showed the steps lie.
+    pub grid: BlockGrid,
 }
 
 impl DetectedSteps {
@@ -478,26 +563,46 @@ impl DetectedSteps {
 /// flat blocks of whole-number pixels put it on multiples of 8 without compression;
 /// so are blocks with a pixel at 0 or 255, whose coefficients the decoder's clipping
 /// moved off the lattice.
-/// `None` when fewer than [`Detection::min_steps`] steps are found. Blocks are taken
-/// from the frames' origin, as JPEG aligns them.
+/// `None` when fewer than [`Detection::min_steps`] steps are found.
+///
+/// The blocks are looked for where [`search_block_grid`] places them (frames cropped
+/// after decoding: [`GridSearch::candidates`], best first) and, failing that, at the
+/// frames' origin, where JPEG puts them.
 ///
 /// ```
-/// use srrecon::compression::{Detection, detect_quantization};
-/// let scene = imaging::scenes::render(imaging::scenes::Scene::Foliage, (96, 96), 1).unwrap();
+/// use srrecon::compression::{BlockGrid, Detection, detect_quantization};
+/// let scene = imaging::scenes::render(imaging::scenes::Scene::Foliage, (99, 101), 1).unwrap();
 /// let jpeg = imaging::noise::jpeg_round_trip(scene.view(), 60).unwrap();
-/// assert!(detect_quantization(&[&jpeg], &Detection::default()).is_some());
+/// let found = detect_quantization(&[&jpeg], &Detection::default()).unwrap();
+/// assert_eq!(found.grid, BlockGrid::default());
+/// // the same frame cropped 3 rows and 5 columns in: its blocks start at (5, 3)
+/// let cropped = jpeg.slice(ndarray::s![3.., 5..]).to_owned();
+/// let found = detect_quantization(&[&cropped], &Detection::default()).unwrap();
+/// assert_eq!(found.grid, BlockGrid { row: 5, col: 3 });
 /// let png = imaging::noise::quantize_u8(scene.view());
 /// assert!(detect_quantization(&[&png], &Detection::default()).is_none());
 /// ```
 pub fn detect_quantization(frames: &[&Image], config: &Detection) -> Option<DetectedSteps> {
-    // per AC coefficient, the values that can reach half of the smallest step tried
+    search_block_grid(frames, config)
+        .candidates(config.min_grid_margin)
+        .into_iter()
+        .find_map(|grid| detect_on_grid(frames, grid, config))
+}
+
+/// [`detect_quantization`] on the blocks of `grid`.
+fn detect_on_grid(frames: &[&Image], grid: BlockGrid, config: &Detection) -> Option<DetectedSteps> {
     let blocks: usize = frames
         .iter()
-        .map(|f| (f.nrows() / BLOCK) * (f.ncols() / BLOCK))
+        .map(|f| {
+            let (rows, columns) = blocks_in(f, grid);
+            rows * columns
+        })
         .sum();
     let stride = blocks.div_ceil(config.max_blocks.max(1));
+    // per AC coefficient, the values that can reach half of the smallest step tried
     let samples: Vec<Vec<f32>> = for_each_block(
         frames,
+        grid,
         stride,
         || vec![Vec::new(); COEFFS],
         |acc, coeffs, clipped| {
@@ -520,8 +625,173 @@ pub fn detect_quantization(frames: &[&Image], config: &Detection) -> Option<Dete
     for (step, values) in steps.iter_mut().zip(&samples).skip(1) {
         *step = lattice_step(values, config);
     }
-    let found = DetectedSteps { steps };
+    let found = DetectedSteps { steps, grid };
     (found.found() >= config.min_steps).then_some(found)
+}
+
+/// Frequencies (of the 8-point DCT) whose coefficients [`find_block_grid`] tests for
+/// zero: the two highest, which the quantiser zeroes in most blocks.
+const GRID_FREQUENCIES: [usize; 2] = [6, 7];
+/// A coefficient of the 8-point DCT of whole-number pixels counts as zero below this
+/// magnitude, grey levels: the decoder's rounding leaves a spread of about 0.3.
+const GRID_ZERO: f64 = 1.0;
+
+/// Where the JPEG blocks of `frames` lie, from the pixels alone (one grid for all
+/// frames: a burst cropped from decoded JPEG images at one offset): the phases of
+/// [`search_block_grid`] whose margins reach [`Detection::min_grid_margin`], 0 (the
+/// origin) on an axis where the margin falls short.
+pub fn find_block_grid(frames: &[&Image], config: &Detection) -> BlockGrid {
+    search_block_grid(frames, config).grid(config.min_grid_margin)
+}
+
+/// The evidence [`search_block_grid`] finds for a block grid.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct GridSearch {
+    /// The phases of the most zeroed runs, whatever their margins.
+    pub best: BlockGrid,
+    /// The phases of the second most zeroed runs.
+    pub next: BlockGrid,
+    /// Lead of the best row phase over the next (see [`search_block_grid`]), `0..=1`.
+    pub row_margin: f64,
+    /// Lead of the best column phase over the next, `0..=1`.
+    pub col_margin: f64,
+}
+
+impl GridSearch {
+    /// The best phases where their margin reaches `min_margin`, 0 elsewhere.
+    pub fn grid(&self, min_margin: f64) -> BlockGrid {
+        BlockGrid {
+            row: if self.row_margin >= min_margin {
+                self.best.row
+            } else {
+                0
+            },
+            col: if self.col_margin >= min_margin {
+                self.best.col
+            } else {
+                0
+            },
+        }
+    }
+
+    /// The grids worth looking for the steps on, most likely first: on each axis whose
+    /// margin reaches `min_margin` the best phase, then the second best (scene
+    /// structure can favour a neighbour of the true phase); 0 on the other axes. The
+    /// origin, where JPEG puts the blocks, comes last unless it is among them; it is
+    /// the only candidate when neither axis has the margin.
+    pub fn candidates(&self, min_margin: f64) -> Vec<BlockGrid> {
+        let phases = |margin: f64, best: usize, next: usize| {
+            if margin >= min_margin {
+                vec![best, next]
+            } else {
+                vec![0]
+            }
+        };
+        let rows = phases(self.row_margin, self.best.row, self.next.row);
+        let cols = phases(self.col_margin, self.best.col, self.next.col);
+        let mut out: Vec<BlockGrid> = rows
+            .iter()
+            .flat_map(|&row| cols.iter().map(move |&col| BlockGrid { row, col }))
+            .collect();
+        if !out.contains(&BlockGrid::default()) {
+            out.push(BlockGrid::default());
+        }
+        out
+    }
+}
+
+/// Looks for the JPEG block grid of `frames` in their pixels. JPEG's quantiser zeroes
+/// the highest frequencies in most blocks, and each row of a decoded block is a sum of
+/// horizontal basis functions weighted by the block's coefficients of that horizontal
+/// frequency, so wherever a block lost every coefficient of horizontal frequency 6 and
+/// 7, the 8-point DCT of each of its rows has none at those frequencies either, which
+/// a run of 8 pixels straddling two blocks rarely has. For each phase `k` of the
+/// column (`0..8`), the share of runs of 8 pixels of a row starting at a column `≡ k`
+/// (mod 8) whose DCT has both frequencies 6 and 7 below 1 grey level is counted over
+/// the frames, and the same down the columns for the row. The margin of the best phase is its share's lead over
+/// the next best, as a fraction of the runs the next leaves non-zero. At most about
+/// [`Detection::max_blocks`] blocks' worth of runs are examined per phase.
+///
+/// A test of zeros, not of the lattice: it finds the grid of frames compressed at
+/// quality 90 or lower, or at 95 with little noise, not where the noise survived in
+/// the finest coefficients ("Frames cropped after decoding" in the module docs).
+pub fn search_block_grid(frames: &[&Image], config: &Detection) -> GridSearch {
+    let c = dct_matrix();
+    let basis = GRID_FREQUENCIES.map(|u| c[u]);
+    let budget = config.max_blocks.max(1) * BLOCK;
+    let (row, next_row, row_margin) = grid_phase(frames, true, &basis, budget);
+    let (col, next_col, col_margin) = grid_phase(frames, false, &basis, budget);
+    GridSearch {
+        best: BlockGrid { row, col },
+        next: BlockGrid {
+            row: next_row,
+            col: next_col,
+        },
+        row_margin,
+        col_margin,
+    }
+}
+
+/// The best and the second-best phase of [`search_block_grid`] along one axis (down the
+/// columns with `down`), and the best one's margin.
+fn grid_phase(
+    frames: &[&Image],
+    down: bool,
+    basis: &[[f64; BLOCK]; 2],
+    budget: usize,
+) -> (usize, usize, f64) {
+    // (lines, samples along a line) of each frame for this axis
+    let dims = |f: &Image| {
+        if down {
+            (f.ncols(), f.nrows())
+        } else {
+            (f.nrows(), f.ncols())
+        }
+    };
+    let runs: usize = frames.iter().map(|f| dims(f).0 * (dims(f).1 / BLOCK)).sum();
+    let stride = runs.div_ceil(budget).max(1);
+    let (zeros, total) = frames
+        .par_iter()
+        .map(|f| {
+            let (lines, len) = dims(f);
+            let mut zeros = [0u64; BLOCK];
+            let mut total = [0u64; BLOCK];
+            let mut line = vec![0.0f64; len];
+            for l in (0..lines).step_by(stride) {
+                let view = if down { f.column(l) } else { f.row(l) };
+                line.iter_mut().zip(view).for_each(|(d, &v)| *d = f64::from(v));
+                for (start, run) in line.windows(BLOCK).enumerate() {
+                    let zero = basis
+                        .iter()
+                        .all(|b| b.iter().zip(run).map(|(w, v)| w * v).sum::<f64>().abs() < GRID_ZERO);
+                    zeros[start % BLOCK] += u64::from(zero);
+                    total[start % BLOCK] += 1;
+                }
+            }
+            (zeros, total)
+        })
+        .reduce(
+            || ([0u64; BLOCK], [0u64; BLOCK]),
+            |(mut za, mut ta), (zb, tb)| {
+                za.iter_mut().zip(zb).for_each(|(a, b)| *a += b);
+                ta.iter_mut().zip(tb).for_each(|(a, b)| *a += b);
+                (za, ta)
+            },
+        );
+    let share: Vec<f64> = zeros
+        .iter()
+        .zip(&total)
+        .map(|(&z, &n)| if n == 0 { 0.0 } else { z as f64 / n as f64 })
+        .collect();
+    let mut ranked: Vec<usize> = (0..BLOCK).collect();
+    ranked.sort_by(|&a, &b| share[b].total_cmp(&share[a]));
+    let (best, next) = (ranked[0], ranked[1]);
+    let margin = if share[next] < 1.0 {
+        (share[best] - share[next]) / (1.0 - share[next])
+    } else {
+        0.0
+    };
+    (best, next, margin)
 }
 
 /// The largest step whose lattice `values` fit (see [`detect_quantization`]).
@@ -778,6 +1048,99 @@ mod tests {
                 );
             }
         }
+    }
+
+    /// Frames cut out of decoded JPEG images at an offset: the grid is found, the
+    /// steps agree with the file's, and the noise estimate is that of the uncut
+    /// frames, where at the origin the steps are not found at all. Measured: σ̂ 0.98–1.04
+    /// of the uncut frames' (the high-pass estimate alone, what blocks looked for at
+    /// the origin leave: 0.07–0.24 of it).
+    #[test]
+    fn blocks_of_frames_cropped_after_decoding_are_found() {
+        use crate::noise::{NoiseConfig, estimate_noise};
+        let d = Detection::default();
+        for (k, (scene, clean)) in blurred_scenes(136, 9, 1.0).into_iter().enumerate() {
+            let noisy = quantize_u8(
+                add_gaussian_noise(clean.view(), 2.0, 30 + k as u64)
+                    .unwrap()
+                    .view(),
+            );
+            for quality in [60u8, 75, 90] {
+                let (table, decoded) = compress(&noisy, quality);
+                let whole = estimate_noise(&[&decoded], &NoiseConfig::default()).unwrap();
+                assert_eq!(
+                    whole.jpeg_grid,
+                    Some(BlockGrid::default()),
+                    "{scene:?} q{quality}"
+                );
+                for (dy, dx) in [(3usize, 5usize), (7, 1), (0, 4), (6, 0)] {
+                    let cut = decoded.slice(ndarray::s![dy.., dx..]).to_owned();
+                    let want = BlockGrid {
+                        row: (BLOCK - dy) % BLOCK,
+                        col: (BLOCK - dx) % BLOCK,
+                    };
+                    let at = format!("{scene:?} q{quality} cut ({dy}, {dx})");
+                    assert_eq!(find_block_grid(&[&cut], &d), want, "{at}");
+                    let found = detect_quantization(&[&cut], &d).unwrap_or_else(|| panic!("{at}: no steps"));
+                    assert_eq!(found.grid, want, "{at}");
+                    for (q, &t) in found.steps.iter().zip(table.steps()) {
+                        assert!(
+                            q.is_none_or(|q| q == t),
+                            "{at}: {:?} vs {:?}",
+                            found.steps,
+                            table.steps()
+                        );
+                    }
+                    assert_eq!(detect_on_grid(&[&cut], BlockGrid::default(), &d), None, "{at}");
+                    let est = estimate_noise(&[&cut], &NoiseConfig::default()).unwrap();
+                    eprintln!(
+                        "{at}: σ̂ / uncut {:.3}, high-pass / uncut {:.3}",
+                        est.sigma / whole.sigma,
+                        est.high_pass_sigma / whole.sigma
+                    );
+                    assert_eq!(est.jpeg_grid, Some(want), "{at}");
+                    assert!(
+                        (est.sigma / whole.sigma - 1.0).abs() < 0.1,
+                        "{at}: {} vs {} uncut",
+                        est.sigma,
+                        whole.sigma
+                    );
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn grid_candidates_put_the_best_first_and_the_origin_last() {
+        let g = |row, col| BlockGrid { row, col };
+        let search = |row_margin, col_margin| GridSearch {
+            best: g(3, 5),
+            next: g(2, 0),
+            row_margin,
+            col_margin,
+        };
+        assert_eq!(
+            search(0.5, 0.5).candidates(0.1),
+            [g(3, 5), g(3, 0), g(2, 5), g(2, 0), g(0, 0)]
+        );
+        // a best or next phase of 0 makes the origin a candidate in its place
+        let with_zero = GridSearch {
+            next: g(0, 0),
+            ..search(0.5, 0.5)
+        };
+        assert_eq!(with_zero.candidates(0.1), [g(3, 5), g(3, 0), g(0, 5), g(0, 0)]);
+        assert_eq!(search(0.5, 0.01).candidates(0.1), [g(3, 0), g(2, 0), g(0, 0)]);
+        assert_eq!(search(0.01, 0.01).candidates(0.1), [g(0, 0)]);
+        // frames whose blocks start at the origin try it first
+        let aligned = GridSearch {
+            best: g(0, 0),
+            next: g(7, 1),
+            row_margin: 0.5,
+            col_margin: 0.5,
+        };
+        assert_eq!(aligned.candidates(0.1)[0], g(0, 0));
+        assert_eq!(search(0.5, 0.5).grid(0.1), g(3, 5));
+        assert_eq!(search(0.5, 0.01).grid(0.1), g(3, 0));
     }
 
     #[test]

@@ -36,13 +36,14 @@
 //! quantiser kept each coefficient, [`crate::compression::surviving_noise_sigma`]).
 //! Without a table, frames that were compressed and then stored without loss (a PNG
 //! made from a JPEG) are recognised by their DCT coefficients lying on the lattices
-//! of the steps ([`NoiseConfig::detect_jpeg`], on by default), and the steps found
-//! serve instead.
+//! of the steps ([`NoiseConfig::detect_jpeg`], on by default), also when they were
+//! cropped after decoding so that the blocks no longer start at their origin
+//! ([`crate::compression::find_block_grid`]), and the steps found serve instead.
 
 use imaging::Image;
 use imaging::jpeg::QuantTable;
 
-use crate::compression::{Detection, KeptFractions, detect_quantization};
+use crate::compression::{BlockGrid, Detection, KeptFractions, detect_quantization};
 use crate::error::{Error, Result};
 use crate::frames::check_image;
 
@@ -104,6 +105,11 @@ pub struct NoiseEstimate {
     /// estimate and the level read from the coefficients the quantiser kept
     /// ([`crate::compression::surviving_noise_sigma`]); `high_pass_sigma` otherwise.
     pub white_sigma: f64,
+    /// Where the JPEG blocks lie: the origin for a file's table
+    /// ([`NoiseConfig::jpeg`]), where the steps were found otherwise
+    /// ([`crate::compression::DetectedSteps::grid`]); `None` for frames taken as free
+    /// of compression.
+    pub jpeg_grid: Option<BlockGrid>,
     /// Number of 3x3 windows (interior pixels) the estimate is based on.
     pub windows: usize,
 }
@@ -154,11 +160,13 @@ pub fn estimate_noise(frames: &[&Image], config: &NoiseConfig) -> Result<NoiseEs
     let integral = frames.iter().all(|f| f.iter().all(|v| v.fract() == 0.0));
     let high_pass_sigma = median(&mut coeffs, integral) / (MASK_NORM * MAD_TO_SIGMA);
     let table = match (config.jpeg, &config.detect_jpeg) {
-        (Some(table), _) => Some(table),
-        (None, Some(detection)) => detect_quantization(frames, detection).map(|steps| steps.table()),
+        (Some(table), _) => Some((table, BlockGrid::default())),
+        (None, Some(detection)) => {
+            detect_quantization(frames, detection).map(|steps| (steps.table(), steps.grid))
+        }
         (None, None) => None,
     };
-    let fractions = table.and_then(|t| KeptFractions::count(frames, &t));
+    let fractions = table.and_then(|(t, grid)| KeptFractions::count_on_grid(frames, &t, grid));
     let white_sigma = fractions
         .as_ref()
         .and_then(KeptFractions::surviving_noise_sigma)
@@ -174,6 +182,7 @@ pub fn estimate_noise(frames: &[&Image], config: &NoiseConfig) -> Result<NoiseEs
         lower_sigma: error(high_pass_sigma),
         high_pass_sigma,
         white_sigma,
+        jpeg_grid: fractions.as_ref().and(table.map(|(_, g)| g)),
         windows,
     })
 }
