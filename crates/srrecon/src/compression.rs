@@ -18,7 +18,8 @@
 //! blocks are) is transformed by the orthonormal DCT-II; coefficient `(v, u)` of step
 //! `q` is *kept* when its magnitude is at least `q / 2` (the decoder reconstructs a
 //! non-zero multiple of `q`) and *zeroed* otherwise. With `p` the kept fraction over
-//! all blocks, the error variance of that coefficient, measured against the scene, is
+//! the blocks of one activity class (below), the error variance of that coefficient,
+//! measured against the scene, is
 //!
 //! ```text
 //! e(v, u) = p (q² / 12 + σ_w²) + (1 - p) z
@@ -32,6 +33,15 @@
 //! the data say nothing of `λ`; what was lost there is taken to be the white noise,
 //! `z = σ_w²`. Every `z` is capped at `q² / 12`. The orthonormal DCT keeps energy, so the
 //! per-pixel error variance is the mean of `e` over the 64 coefficients.
+//!
+//! The blocks are counted in three classes of activity, by how many AC coefficients
+//! they kept (0–2, 3–9, 10 or more), and `e` is averaged over the classes by their
+//! share of the blocks. One Laplacian per coefficient over all blocks of a scene with
+//! flat parts (sky, walls) and sharp structure would give the flat blocks' zeroed
+//! coefficients the content of the textured ones: on the photograph burst of a tower
+//! against the sky at x2, quality 75, noise σ 1 ("Measured" below), the estimate came
+//! out 1.59 times the frames' error of 4.39 grey levels and the reconstruction,
+//! regularised for it, 1.51 times bicubic's error; per class they are 1.08 and 1.05.
 //!
 //! # The noise before compression
 //!
@@ -88,6 +98,20 @@
 //! gives, and reconstructs the forward-model bursts of `srrecon/tests/map.rs` better
 //! on three of four.)
 //!
+//! The table's last build fitted one Laplacian per coefficient over all blocks; with
+//! the activity classes of "Model" (same study, that build → now):
+//!
+//! | frames | noise estimate / frames' error, geometric mean (range) | `eps_re` / bicubic, geometric mean (worst, bursts above bicubic) |
+//! |---|---|---|
+//! | JPEG files, quality 75 | 1.437 (1.14–2.14) → 1.402 (1.08–2.18) | 0.827 (1.57, 12) → 0.815 (1.38, 7) |
+//! | JPEG files, quality 90 | 1.370 (0.86–4.86) → 1.353 (0.86–4.86) | 0.744 (1.26, 4) → 0.743 (1.26, 4) |
+//! | JPEG files, quality 95 | 1.541 (1.01–8.40) → 1.542 (1.01–8.40) | 0.695 (1.46, 3) → 0.695 (1.46, 3) |
+//! | quality 75, stored as PNG (steps found in the pixels) | 1.436 (1.14–2.14) → 1.397 (0.90–2.18) | 0.827 (1.57, 12) → 0.812 (1.38, 7) |
+//!
+//! At quality 75 the tower bursts at noise σ 1 gain most (x2, no blur: 1.51 → 1.05;
+//! 11 bursts better by more than 2 %, 5 worse, the worst of them x2 "large", no blur,
+//! noise σ 4: 0.877 → 0.957); at quality 95 no burst moves by 2 %.
+//!
 //! Colour JPEG files are encoded as YCbCr; the luma of the decoded RGB
 //! ([`imaging::io::load_grey`], BT.601 weights) is the file's Y channel up to rounding,
 //! so the luminance table applies to it. (Reconstructing every RGB channel, the CLI's
@@ -123,7 +147,7 @@
 //! The CLI on such bursts: `xtask/studies/psf_photos.py --jpeg Q --as-png
 //! --crop-offset --policies auto` (the bursts of "Measured" above, stored as PNG,
 //! every frame of a burst cut by the same 1–7 rows and columns), the build before the
-//! grid search → now:
+//! grid search → the grid search (both before the activity classes of "Model"):
 //!
 //! | frames cut after decoding | noise estimate / frames' error, geometric mean (range) | `eps_re` / bicubic, geometric mean (worst, bursts above bicubic) |
 //! |---|---|---|
@@ -268,14 +292,22 @@ fn truncated_laplacian_mean_square(lambda: f64, a: f64) -> f64 {
 }
 
 /// How many blocks of a burst keep each coefficient under a quantisation table (its
-/// magnitude at least half the step): what [`jpeg_error_sigma`] and
-/// [`surviving_noise_sigma`] are computed from, counted once for both.
+/// magnitude at least half the step), per class of block activity ("Model" in the
+/// module docs): what [`jpeg_error_sigma`] and [`surviving_noise_sigma`] (which pools
+/// the classes) are computed from, counted once for both.
 #[derive(Debug, Clone, PartialEq)]
 pub struct KeptFractions {
-    kept: [u64; COEFFS],
-    blocks: u64,
+    /// Per activity class ([`ACTIVITY_CLASSES`]): blocks that kept each coefficient.
+    kept: [[u64; COEFFS]; ACTIVITY_CLASSES.len()],
+    /// Blocks of each activity class.
+    blocks: [u64; ACTIVITY_CLASSES.len()],
     steps: [u16; COEFFS],
 }
+
+/// Upper ends (exclusive) of the block activity classes: how many AC coefficients a
+/// block kept. The error model's kept fractions are counted per class, so that flat
+/// blocks (sky, walls) and textured ones are not fitted with one Laplacian.
+const ACTIVITY_CLASSES: [usize; 3] = [3, 10, COEFFS];
 
 impl KeptFractions {
     /// Counts over every whole 8 x 8 block of `frames` from each frame's origin, as
@@ -288,25 +320,36 @@ impl KeptFractions {
     /// decoding: [`find_block_grid`], [`DetectedSteps::grid`]).
     pub fn count_on_grid(frames: &[&Image], table: &QuantTable, grid: BlockGrid) -> Option<Self> {
         let steps = *table.steps();
+        const CLASSES: usize = ACTIVITY_CLASSES.len();
         let (kept, blocks) = for_each_block(
             frames,
             grid,
             1,
-            || ([0u64; COEFFS], 0u64),
+            || ([[0u64; COEFFS]; CLASSES], [0u64; CLASSES]),
             |(kept, n), coeffs, _| {
-                for ((k, &c), q) in kept.iter_mut().zip(coeffs).zip(&steps) {
-                    if c.abs() >= 0.5 * f64::from(*q) {
-                        *k += 1;
-                    }
+                let mut is_kept = [false; COEFFS];
+                for ((k, c), &q) in is_kept.iter_mut().zip(coeffs).zip(&steps) {
+                    *k = c.abs() >= 0.5 * f64::from(q);
                 }
-                *n += 1;
+                let active = is_kept.iter().skip(1).filter(|&&k| k).count();
+                let class = ACTIVITY_CLASSES
+                    .iter()
+                    .position(|&end| active < end)
+                    .unwrap_or(CLASSES - 1);
+                for (k, &x) in kept[class].iter_mut().zip(&is_kept) {
+                    *k += u64::from(x);
+                }
+                n[class] += 1;
             },
-            |(mut a, n), (b, m)| {
-                a.iter_mut().zip(b).for_each(|(x, y)| *x += y);
-                (a, n + m)
+            |(mut a, mut n), (b, m)| {
+                for (x, y) in a.iter_mut().zip(b) {
+                    x.iter_mut().zip(y).for_each(|(x, y)| *x += y);
+                }
+                n.iter_mut().zip(m).for_each(|(x, y)| *x += y);
+                (a, n)
             },
         );
-        (blocks > 0).then_some(Self { kept, blocks, steps })
+        (blocks.iter().sum::<u64>() > 0).then_some(Self { kept, blocks, steps })
     }
 
     /// The error model of the module docs, given the noise before compression
@@ -316,38 +359,44 @@ impl KeptFractions {
             return None;
         }
         let white = white_sigma * white_sigma;
-        let total: f64 = self
-            .kept
-            .iter()
-            .zip(&self.steps)
-            .map(|(&k, &q)| {
-                let q = f64::from(q);
-                let rounding = q * q / 12.0;
-                let p = k as f64 / self.blocks as f64;
-                let lost = if k == 0 {
-                    white
-                } else if k < self.blocks {
-                    truncated_laplacian_mean_square(-2.0 * p.ln() / q, 0.5 * q)
-                } else {
-                    0.0
-                };
-                p * (rounding + white) + (1.0 - p) * lost.min(rounding)
-            })
-            .sum();
+        let all: u64 = self.blocks.iter().sum();
+        let mut total = 0.0;
+        for (kept, &blocks) in self.kept.iter().zip(&self.blocks).filter(|(_, n)| **n > 0) {
+            let class: f64 = kept
+                .iter()
+                .zip(&self.steps)
+                .map(|(&k, &q)| {
+                    let q = f64::from(q);
+                    let rounding = q * q / 12.0;
+                    let p = k as f64 / blocks as f64;
+                    let lost = if k == 0 {
+                        white
+                    } else if k < blocks {
+                        truncated_laplacian_mean_square(-2.0 * p.ln() / q, 0.5 * q)
+                    } else {
+                        0.0
+                    };
+                    p * (rounding + white) + (1.0 - p) * lost.min(rounding)
+                })
+                .sum();
+            total += class * blocks as f64 / all as f64;
+        }
         Some((total / COEFFS as f64).sqrt())
     }
 
     /// The bound of [`surviving_noise_sigma`].
     pub fn surviving_noise_sigma(&self) -> Option<f64> {
-        let n = self.blocks as f64;
-        let bounds: Vec<f64> = self
-            .kept
+        let all: u64 = self.blocks.iter().sum();
+        let n = all as f64;
+        let mut pooled = [0u64; COEFFS];
+        for class in &self.kept {
+            pooled.iter_mut().zip(class).for_each(|(p, k)| *p += k);
+        }
+        let bounds: Vec<f64> = pooled
             .iter()
             .zip(&self.steps)
             .skip(1)
-            .filter(|&(&k, _)| {
-                k >= MIN_SURVIVAL_BLOCKS && self.blocks.saturating_sub(k) >= MIN_SURVIVAL_BLOCKS
-            })
+            .filter(|&(&k, _)| k >= MIN_SURVIVAL_BLOCKS && all.saturating_sub(k) >= MIN_SURVIVAL_BLOCKS)
             .map(|(&k, &q)| {
                 let p = k as f64 / n;
                 // the fraction's upper confidence limit, so that each bound holds
@@ -892,6 +941,49 @@ mod tests {
                 (got - want).abs() < 1e-6 * want.max(1.0),
                 "{lambda} {a}: {got} vs {want}"
             );
+        }
+    }
+
+    /// Frames half flat (sky) and half textured, sharp or blurred as by optics, noise
+    /// σ 1: one Laplacian per coefficient fitted over all blocks would put the
+    /// textured blocks' content into the flat blocks' zeroed coefficients (then the
+    /// lower figure came out 1.12–1.29 times the truth on the sharp frames, the error
+    /// 1.17–1.42 times it). Per activity class the frames' error lies between the two
+    /// figures, as their docs say. Measured: lower / truth 0.79–1.00, sigma / truth
+    /// 1.07–1.31 sharp, 1.32–1.83 blurred.
+    #[test]
+    fn flat_and_textured_blocks_are_modelled_apart() {
+        use crate::noise::{NoiseConfig, estimate_noise};
+        for scene in [Scene::Buildings, Scene::Foliage, Scene::Mixed, Scene::Text] {
+            for blur in [0.0, 0.7] {
+                let sharp = render(scene, (128, 128), 11).unwrap();
+                let textured = if blur > 0.0 {
+                    imaging::blur::gaussian_blur(sharp.view(), blur).unwrap()
+                } else {
+                    sharp
+                };
+                let clean =
+                    Image::from_shape_fn((128, 128), |(y, x)| if y < 64 { 150.0 } else { textured[[y, x]] });
+                let noisy = quantize_u8(add_gaussian_noise(clean.view(), 1.0, 40).unwrap().view());
+                for quality in [75u8, 90] {
+                    let (table, decoded) = compress(&noisy, quality);
+                    let truth = imaging::metrics::rmse(decoded.view(), clean.view()).unwrap();
+                    let with = NoiseConfig {
+                        jpeg: Some(table),
+                        ..Default::default()
+                    };
+                    let est = estimate_noise(&[&decoded], &with).unwrap();
+                    let (lower, upper) = (est.lower_sigma / truth, est.sigma / truth);
+                    eprintln!(
+                        "{scene:?} blur {blur} q{quality}: lower / truth {lower:.2}, sigma / truth {upper:.2}"
+                    );
+                    let at = format!("{scene:?} blur {blur} q{quality}: {lower} {upper}");
+                    assert!(lower <= 1.02 && upper >= 1.0, "{at}");
+                    if blur == 0.0 {
+                        assert!(upper < 1.35, "{at}");
+                    }
+                }
+            }
         }
     }
 
