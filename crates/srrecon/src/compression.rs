@@ -14,8 +14,9 @@
 //!
 //! # Model
 //!
-//! Each 8 x 8 block of the decoded frame (aligned with the frame's origin, as JPEG
-//! blocks are) is transformed by the orthonormal DCT-II; coefficient `(v, u)` of step
+//! Each 8 x 8 block of the decoded frame (from the frame's origin, where JPEG puts
+//! them, or on the grid found in a frame cut after decoding: "Frames cropped after
+//! decoding" below) is transformed by the orthonormal DCT-II; coefficient `(v, u)` of step
 //! `q` is *kept* when its magnitude is at least `q / 2` (the decoder reconstructs a
 //! non-zero multiple of `q`) and *zeroed* otherwise. With `p` the kept fraction over
 //! the blocks of one activity class (below), the error variance of that coefficient,
@@ -147,15 +148,16 @@
 //! The CLI on such bursts: `xtask/studies/psf_photos.py --jpeg Q --as-png
 //! --crop-offset --policies auto` (the bursts of "Measured" above, stored as PNG,
 //! every frame of a burst cut by the same 1–7 rows and columns), the build before the
-//! grid search → the grid search (both before the activity classes of "Model"):
+//! grid search → the grid search → with the activity classes of "Model" as well:
 //!
 //! | frames cut after decoding | noise estimate / frames' error, geometric mean (range) | `eps_re` / bicubic, geometric mean (worst, bursts above bicubic) |
 //! |---|---|---|
-//! | quality 75 | 0.270 (0.061–1.90) → 1.437 (1.11–2.17) | 1.041 (2.47, 71) → 0.827 (1.69, 11) |
-//! | quality 90 | 0.727 (0.22–4.56) → 1.365 (0.87–4.56) | 0.826 (1.64, 32) → 0.746 (1.73, 6) |
-//! | quality 95 | 1.180 (0.35–7.84) → 1.526 (0.71–7.84) | 0.733 (1.48, 6) → 0.695 (1.48, 2) |
+//! | quality 75 | 0.270 (0.061–1.90) → 1.437 (1.11–2.17) → 1.406 (0.92–2.21) | 1.041 (2.47, 71) → 0.827 (1.69, 11) → 0.816 (1.44, 9) |
+//! | quality 90 | 0.727 (0.22–4.56) → 1.365 (0.87–4.56) → 1.341 (0.83–4.56) | 0.826 (1.64, 32) → 0.746 (1.73, 6) → 0.745 (1.72, 6) |
+//! | quality 95 | 1.180 (0.35–7.84) → 1.526 (0.71–7.84) → 1.528 (0.71–7.84) | 0.733 (1.48, 6) → 0.695 (1.48, 2) → 0.695 (1.48, 2) |
 //!
-//! — the figures of the same bursts uncut (0.827, 0.744, 0.695). Uncut bursts (quality
+//! — the figures of the same bursts uncut, the middle column against 0.827, 0.744 and
+//! 0.695. Uncut bursts (quality
 //! 90 as PNG, and never compressed) come out the same, burst for burst. The worst
 //! burst at quality 90 is a sharp one that the blind PSF estimate reads as blurred
 //! once the noise level is right (x2 "large", no blur, noise σ 1: 1.73 with a fitted
