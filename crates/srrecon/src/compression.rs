@@ -51,7 +51,7 @@
 //! The kept fractions say more: a coefficient of step `q` that a fraction `p` of the
 //! blocks keep has, if Gaussian of spread `s`, `P(|c| >= q / 2) = p`, so
 //! `s = q / (2 Φ⁻¹(1 - p / 2))` — the noise's spread plus the scene's at that
-//! frequency. [`surviving_noise_sigma`] takes a low quantile of `s` over the
+//! frequency. [`surviving_noise_sigma`] takes the smallest `s` over the
 //! coefficients whose kept fraction is informative, and `σ_w` is the larger of the
 //! two estimates ([`crate::noise::NoiseEstimate::white_sigma`]). On the photograph
 //! bursts below it brings the noise estimate from 0.67–0.75 of the frames' error to
@@ -759,9 +759,10 @@ impl GridSearch {
 /// a run of 8 pixels straddling two blocks rarely has. For each phase `k` of the
 /// column (`0..8`), the share of runs of 8 pixels of a row starting at a column `≡ k`
 /// (mod 8) whose DCT has both frequencies 6 and 7 below 1 grey level is counted over
-/// the frames, and the same down the columns for the row. The margin of the best phase is its share's lead over
-/// the next best, as a fraction of the runs the next leaves non-zero. At most about
-/// [`Detection::max_blocks`] blocks' worth of runs are examined per phase.
+/// the frames, and the same down the columns for the row. The margin of the best
+/// phase is its share's lead over the next best, as a fraction of the runs the next
+/// leaves non-zero. At most about [`Detection::max_blocks`] blocks' worth of runs are
+/// examined per phase.
 ///
 /// A test of zeros, not of the lattice: it finds the grid of frames compressed at
 /// quality 90 or lower, or at 95 with little noise, not where the noise survived in
@@ -907,6 +908,11 @@ mod tests {
             .collect()
     }
 
+    /// `clean` with white noise of `sigma` grey levels, rounded to 8 bits.
+    fn with_noise(clean: &Image, sigma: f64, seed: u64) -> Image {
+        quantize_u8(add_gaussian_noise(clean.view(), sigma, seed).unwrap().view())
+    }
+
     /// `frame` through a JPEG file of `quality`: the file's table and the decoded
     /// pixels.
     fn compress(frame: &Image, quality: u8) -> (QuantTable, Image) {
@@ -966,7 +972,7 @@ mod tests {
                 };
                 let clean =
                     Image::from_shape_fn((128, 128), |(y, x)| if y < 64 { 150.0 } else { textured[[y, x]] });
-                let noisy = quantize_u8(add_gaussian_noise(clean.view(), 1.0, 40).unwrap().view());
+                let noisy = with_noise(&clean, 1.0, 40);
                 for quality in [75u8, 90] {
                     let (table, decoded) = compress(&noisy, quality);
                     let truth = imaging::metrics::rmse(decoded.view(), clean.view()).unwrap();
@@ -996,11 +1002,7 @@ mod tests {
     fn the_estimate_follows_the_true_compression_error() {
         use crate::noise::{NoiseConfig, estimate_noise};
         for (k, (scene, clean)) in blurred_scenes(128, 3, 1.0).into_iter().enumerate() {
-            let noisy = quantize_u8(
-                add_gaussian_noise(clean.view(), 1.5, 10 + k as u64)
-                    .unwrap()
-                    .view(),
-            );
+            let noisy = with_noise(&clean, 1.5, 10 + k as u64);
             for quality in [50u8, 75, 90] {
                 let (table, decoded) = compress(&noisy, quality);
                 let truth = imaging::metrics::rmse(decoded.view(), clean.view()).unwrap();
@@ -1053,11 +1055,7 @@ mod tests {
         use crate::noise::{NoiseConfig, estimate_noise};
         for (k, (scene, clean)) in blurred_scenes(192, 5, 1.5).into_iter().enumerate() {
             for sigma in [2.0, 4.0] {
-                let noisy = quantize_u8(
-                    add_gaussian_noise(clean.view(), sigma, 20 + k as u64)
-                        .unwrap()
-                        .view(),
-                );
+                let noisy = with_noise(&clean, sigma, 20 + k as u64);
                 for quality in [75u8, 90] {
                     let (table, decoded) = compress(&noisy, quality);
                     let high_pass = estimate_noise(&[&decoded], &NoiseConfig::default())
@@ -1114,7 +1112,7 @@ mod tests {
             .enumerate()
         {
             let clean = render(scene, (96, 128), 7).unwrap();
-            let noisy = quantize_u8(add_gaussian_noise(clean.view(), 1.0, k as u64).unwrap().view());
+            let noisy = with_noise(&clean, 1.0, k as u64);
             for quality in [40u8, 75, 92] {
                 let (table, decoded) = compress(&noisy, quality);
                 let found = detect_quantization(&[&decoded], &Detection::default())
@@ -1154,11 +1152,7 @@ mod tests {
         use crate::noise::{NoiseConfig, estimate_noise};
         let d = Detection::default();
         for (k, (scene, clean)) in blurred_scenes(136, 9, 1.0).into_iter().enumerate() {
-            let noisy = quantize_u8(
-                add_gaussian_noise(clean.view(), 2.0, 30 + k as u64)
-                    .unwrap()
-                    .view(),
-            );
+            let noisy = with_noise(&clean, 2.0, 30 + k as u64);
             for quality in [60u8, 75, 90] {
                 let (table, decoded) = compress(&noisy, quality);
                 let whole = estimate_noise(&[&decoded], &NoiseConfig::default()).unwrap();
@@ -1252,7 +1246,7 @@ mod tests {
         {
             let clean = render(scene, (96, 128), 3).unwrap();
             for sigma in [0.0, 1.0, 5.0] {
-                let img = quantize_u8(add_gaussian_noise(clean.view(), sigma, k as u64).unwrap().view());
+                let img = with_noise(&clean, sigma, k as u64);
                 assert_eq!(detect_quantization(&[&img], &d), None, "{scene:?} sigma {sigma}");
                 let smooth = imaging::blur::gaussian_blur(img.view(), 2.0).unwrap();
                 assert_eq!(
