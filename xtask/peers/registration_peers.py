@@ -5,7 +5,8 @@ Runs every pair of a registration manifest (`cargo xtask datasets`:
 datasets/generated/registration/manifest.json, x_mov = H x_ref) through
 
 * `hqimage register REF MOV --model M --method phase --json` (the CLI contract, as an
-  outside script calls it),
+  outside script calls it), and the same with `--method ransac` (our corner features +
+  RANSAC, the peer of OpenCV's SIFT + RANSAC),
 * OpenCV `findTransformECC` (identity start, Gaussian pre-filter 5, 200 iterations or an
   update below 1e-6) and `findTransformECCMultiScale` where the OpenCV build has it,
   with `MOTION_HOMOGRAPHY` for projective pairs and `MOTION_AFFINE` otherwise (OpenCV
@@ -83,11 +84,11 @@ def load(path):
     return img.astype(np.float32)
 
 
-def hqimage(binary):
+def hqimage(binary, method):
     def run(pair, ref_path, mov_path, _ref, _mov):
         out = subprocess.run(
             [binary, "register", str(ref_path), str(mov_path), "--model", pair["model"],
-             "--method", "phase", "--json"],
+             "--method", method, "--json"],
             capture_output=True, text=True, check=False,
         )
         if out.returncode != 0:
@@ -314,7 +315,8 @@ def main():
     tmp = tempfile.TemporaryDirectory(prefix="hq-peers-")
     out_dir = pathlib.Path(tmp.name)
     pairs = pairs + rerender(pairs, root, out_dir) + large_motion(pairs, root, out_dir) + photo_pairs(out_dir)
-    tools = [("hqimage phase", hqimage(binary)), ("OpenCV ECC", ecc(False))]
+    tools = [("hqimage phase", hqimage(binary, "phase")), ("hqimage ransac", hqimage(binary, "ransac")),
+             ("OpenCV ECC", ecc(False))]
     if hasattr(cv2, "findTransformECCMultiScale"):
         tools.append(("OpenCV ECC multi-scale", ecc(True)))
     tools += [("OpenCV SIFT + RANSAC", sift_ransac), ("scikit-image phase correlation", skimage_phase)]

@@ -50,7 +50,9 @@ pub fn run(root: &Path) -> Result<(), String> {
          `registration.md`, 256 x 256, x_mov = H x_ref). Each cell: eps_ms (eq 3.19, pixels) against the \
          true matrix, `median / mean` over the pairs that gave an estimate; in brackets the failures (an \
          error or no estimate) and the silent wrong answers (eps_ms > 1 px). `hqimage phase` is \
-         `hqimage register REF MOV --model M --method phase --json`, one process per pair. OpenCV's ECC \
+         `hqimage register REF MOV --model M --method phase --json`, one process per pair, and `hqimage \
+         ransac` the same with `--method ransac` (corner features on a pyramid, oriented descriptors, \
+         RANSAC, inliers refined by patch alignment: the peer of SIFT + RANSAC). OpenCV's ECC \
          starts from the identity, as ours does; it has no similarity motion, so similarity pairs get its \
          affine one. scikit-image's `phase_cross_correlation` estimates a translation only and cannot \
          represent the rotation and scale of these pairs. On the `periodic` set (checkerboards and \

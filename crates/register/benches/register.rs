@@ -1,5 +1,5 @@
 //! Registration speed: an affine 512x512 pair from the identity, displacement <= 5 px,
-//! local phase and GD (`cargo bench -p register`), with all cores (rayon's default
+//! local phase, GD and features + RANSAC (`cargo bench -p register`), with all cores (rayon's default
 //! pool) and on one thread; and local phase with its default coarse initialisation
 //! (phase correlation on a level of at most 256 px, what `hqimage register` runs).
 //!
@@ -71,7 +71,7 @@ fn bench(c: &mut Criterion) {
     };
     let mut g = c.benchmark_group("register_affine_512");
     g.sample_size(20);
-    for method in [Method::Phase, Method::Gd] {
+    for method in [Method::Phase, Method::Gd, Method::Ransac] {
         let mut cfg = Config::new(method, Model::Affine);
         if method == Method::Phase {
             cfg.phase.init = register::local_phase::Init::Identity;

@@ -16,8 +16,10 @@
 //!   reweighted least squares; frequencies rise from low to high (3.5.2) and a
 //!   coarse-to-fine pyramid widens the capture range.
 //! - [`Method::Gd`] — intensity minimisation (inverse-compositional Gauss–Newton on SSD).
-//! - [`Method::Ransac`] — Harris corners, patch descriptors, ratio-test matching,
-//!   RANSAC with a normalised DLT or a linear fit, least-squares refit.
+//! - [`Method::Ransac`] — Harris corners on a pyramid, oriented patch descriptors
+//!   (invariant to rotation, to scale within 0.5–2 and to local gain), ratio-test
+//!   matching, RANSAC with a normalised DLT or a linear fit, the inliers refined to
+//!   sub-pixel correspondence by patch alignment, least-squares refit.
 //! - [`Method::Fmt`] — Fourier–Mellin (log-polar magnitude spectra) for similarity.
 //! - [`Method::PhaseCorr`] — sub-pixel phase correlation for translation.
 //!

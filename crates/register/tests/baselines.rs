@@ -111,6 +111,47 @@ fn ransac_finds_every_model() {
     ];
     for (k, (model, t)) in cases.iter().enumerate() {
         let e = run(Method::Ransac, *model, t, 20 + k as u64);
-        assert!(e < 0.3, "{model:?}: eps_ms {e}");
+        assert!(e < 0.02, "{model:?}: eps_ms {e}");
     }
+}
+
+/// Oriented descriptors on a pyramid: corners match across any rotation and a change
+/// of scale by 0.75-1.33 (views cut from one larger scene, noise σ 1). Upright
+/// single-scale descriptors cannot match a quarter turn.
+#[test]
+fn ransac_matches_across_rotation_and_scale() {
+    use imaging::scenes::Scene;
+    let dim = (256, 256);
+    // (rotation deg, scale, shift px)
+    let cases = [
+        (45.0, 1.0, 3.0),
+        (90.0, 1.0, -5.0),
+        (180.0, 1.0, 0.0),
+        (0.0, 0.75, 4.0),
+        (0.0, 1.33, -2.0),
+        (-30.0, 1.2, 10.0),
+    ];
+    for (k, (scene, seed)) in [(Scene::Buildings, 5), (Scene::Mixed, 7)].into_iter().enumerate() {
+        for (i, &(deg, s, shift)) in cases.iter().enumerate() {
+            let truth =
+                affine_about_centre(dim, deg, s, 0.0, shift, -shift).generalised_to(Model::Similarity);
+            let (r, m) = views_of_one_scene(scene, seed, dim, &truth);
+            let n = 10 * (k + i) as u64;
+            let (r, m) = (add_noise(&r, 1.0, n), add_noise(&m, 1.0, n + 1));
+            let reg = register(
+                r.view(),
+                m.view(),
+                &Config::new(Method::Ransac, Model::Similarity),
+            )
+            .unwrap();
+            let e = eps_ms(&reg.transform, &truth, dim);
+            assert!(e < 0.06, "{scene:?} rotation {deg} scale {s}: eps_ms {e:.4}");
+        }
+    }
+    let truth = affine_about_centre(dim, 90.0, 1.0, 0.0, 0.0, 0.0).generalised_to(Model::Similarity);
+    let (r, m) = views_of_one_scene(Scene::Buildings, 5, dim, &truth);
+    let mut cfg = Config::new(Method::Ransac, Model::Similarity);
+    (cfg.ransac.oriented, cfg.ransac.levels) = (false, 1);
+    let upright = register(r.view(), m.view(), &cfg).map(|reg| eps_ms(&reg.transform, &truth, dim));
+    assert!(upright.as_ref().map_or(true, |&e| e > 1.0), "{upright:?}");
 }

@@ -135,12 +135,25 @@ fn unsupported_models_and_bad_parameters() {
         register(a.view(), a.view(), &cfg),
         Err(Error::InvalidParameter { .. })
     ));
-    let mut cfg = Config::new(Method::Ransac, Model::Affine);
-    cfg.ransac.ratio = 2.0;
-    assert!(matches!(
-        register(a.view(), a.view(), &cfg),
-        Err(Error::InvalidParameter { .. })
-    ));
+    let bad_ransac: [fn(&mut register::ransac::RansacConfig); 4] = [
+        |r| r.ratio = 2.0,
+        |r| r.levels = 0,
+        |r| r.level_ratio = 1.0,
+        |r| {
+            r.refine = Some(register::ransac::PointRefinement {
+                radius: 1,
+                ..Default::default()
+            })
+        },
+    ];
+    for spoil in bad_ransac {
+        let mut cfg = Config::new(Method::Ransac, Model::Affine);
+        spoil(&mut cfg.ransac);
+        assert!(matches!(
+            register(a.view(), a.view(), &cfg),
+            Err(Error::InvalidParameter { .. })
+        ));
+    }
 }
 
 #[test]

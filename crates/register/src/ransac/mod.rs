@@ -1,21 +1,36 @@
-//! The RANSAC baseline (thesis section 3.7, [33, 102]): Harris corners with sub-pixel
-//! refinement, normalised patch descriptors, ratio-test matching, RANSAC over
-//! minimal samples (normalised DLT for the projective model, linear least squares
-//! for the others), and a final least-squares refit on the inliers.
+//! Feature-based registration, the thesis's RANSAC baseline (section 3.7, [33, 102])
+//! made invariant to rotation and scale and refined to sub-pixel accuracy.
 //!
-//! - Corners: Harris response `det M - k tr² M` of the structure tensor `M`
-//!   (binomial-smoothed gradient products), non-maximum suppression with a minimum
-//!   spacing, sub-pixel position by a quadratic fit of the response.
-//! - Descriptors: a 9x9 grid with a 2-pixel stride on the smoothed image, sampled
-//!   bilinearly at the sub-pixel corner, made zero-mean and unit-norm (robust to
-//!   local gain and offset; not rotation invariant — fine for the few degrees of the
-//!   data sets).
-//! - Matching: nearest neighbour by SSD with Lowe's ratio test and a mutual check.
-//! - RANSAC is seeded ([`RansacConfig::seed`]); identical inputs give identical output.
+//! 1. **Features** (module `features`): Harris corners with sub-pixel peaks on every
+//!    level of a pyramid ([`RansacConfig::levels`], [`RansacConfig::level_ratio`]),
+//!    each with its dominant gradient orientation ([`RansacConfig::oriented`]) and a
+//!    zero-mean, unit-norm 9 x 9 patch descriptor turned to it: matching is invariant
+//!    to rotation, to changes of scale within the pyramid's range
+//!    (`level_ratio^(levels - 1)`: 0.5–2 by default) and to local gain and offset.
+//! 2. **Matching**: mutual nearest neighbours by descriptor distance (one matrix
+//!    product of the descriptors) that pass Lowe's ratio test.
+//! 3. **RANSAC** over minimal samples (normalised DLT for the projective model, linear
+//!    least squares for the others), with the adaptive bound on the hypotheses for
+//!    [`RansacConfig::confidence`], and a least-squares refit on the inliers. Seeded
+//!    ([`RansacConfig::seed`]): identical inputs give identical output.
+//! 4. **Refinement** (module `refine`, [`PointRefinement`]): a corner is located to a
+//!    few tenths of a pixel, so each inlier's moving point is re-located by aligning a
+//!    patch of the reference with the moving image through the model's local affine
+//!    part (Lucas–Kanade with a gain and an offset per patch); the model is refitted
+//!    to the refined points, those far beyond the median residual left out.
+//!
+//! On the registration pairs of `cargo xtask peers` (`docs/results/peers.md`) the
+//! refinement takes the median error from 0.02–0.03 px to 0.004–0.007 px on the noise
+//! sets, and the pyramid and orientation let every pair of the large-motion classes
+//! (rotations up to 180°, scales 0.75–1.33) be matched, where upright single-scale
+//! patches failed on all rotated ones.
+
+mod features;
+mod refine;
+
+pub use refine::PointRefinement;
 
 use imaging::geometry::{Model, Transform};
-use imaging::image::Image;
-use imaging::warp::{Border, Interpolation, sample};
 use ndarray::{Array2, ArrayView2, Axis};
 use rayon::prelude::*;
 
@@ -23,13 +38,25 @@ use crate::error::{Error, Result};
 use crate::gradient::central_gradient;
 use crate::lsq::{NormalEquations, null_vector};
 use crate::motion::{Frame, MAX_DOF};
+use features::{DESC_LEN, Feature, detect};
 
 /// Parameters of the RANSAC baseline.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct RansacConfig {
-    /// Most corners kept per image (default 800).
+    /// Most corners kept per image, over all pyramid levels in proportion to their
+    /// area (default 800).
     pub max_corners: usize,
-    /// Smallest distance between two corners, pixels (default 5).
+    /// Pyramid levels corners are looked for on (>= 1; default 4). Level `l` is the
+    /// image shrunk by `level_ratio^l`; levels smaller than 32 pixels a side are left
+    /// out.
+    pub levels: usize,
+    /// Scale ratio of successive pyramid levels (in (1, 2]; default `2^(1/3)`, so that
+    /// 4 levels cover a change of scale by up to 2 either way).
+    pub level_ratio: f64,
+    /// Descriptors turned to each corner's dominant gradient orientation, so that the
+    /// matching is invariant to rotation (default true; false: upright descriptors).
+    pub oriented: bool,
+    /// Smallest distance between two corners, pixels of the level (default 5).
     pub min_distance: f64,
     /// Harris constant `k` (default 0.05).
     pub harris_k: f64,
@@ -49,12 +76,19 @@ pub struct RansacConfig {
     pub min_inliers: usize,
     /// Seed of the sampler (default 0x5eed).
     pub seed: u64,
+    /// Sub-pixel refinement of the inliers' moving points by patch alignment before
+    /// the final fit ([`PointRefinement`]); `None` fits the corners as detected.
+    /// Default `Some(PointRefinement::default())`.
+    pub refine: Option<PointRefinement>,
 }
 
 impl Default for RansacConfig {
     fn default() -> Self {
         Self {
             max_corners: 800,
+            levels: 4,
+            level_ratio: 2f64.powf(1.0 / 3.0),
+            oriented: true,
             min_distance: 5.0,
             harris_k: 0.05,
             min_response: 1e-3,
@@ -64,6 +98,7 @@ impl Default for RansacConfig {
             confidence: 0.999,
             min_inliers: 12,
             seed: 0x5eed,
+            refine: Some(PointRefinement::default()),
         }
     }
 }
@@ -74,6 +109,12 @@ impl RansacConfig {
         let bad = |name, value: f64, reason| Err(Error::InvalidParameter { name, value, reason });
         if self.max_corners < 8 {
             return bad("ransac.max_corners", self.max_corners as f64, "must be >= 8");
+        }
+        if self.levels == 0 {
+            return bad("ransac.levels", 0.0, "must be >= 1");
+        }
+        if !(self.level_ratio > 1.0 && self.level_ratio <= 2.0) {
+            return bad("ransac.level_ratio", self.level_ratio, "must be in (1, 2]");
         }
         if !(self.min_distance.is_finite() && self.min_distance >= 1.0) {
             return bad("ransac.min_distance", self.min_distance, "must be >= 1 pixel");
@@ -99,9 +140,25 @@ impl RansacConfig {
         if self.min_inliers < 4 {
             return bad("ransac.min_inliers", self.min_inliers as f64, "must be >= 4");
         }
+        if let Some(r) = &self.refine {
+            if r.radius < 2 {
+                return bad("ransac.refine.radius", r.radius as f64, "must be >= 2");
+            }
+            if r.iterations == 0 {
+                return bad("ransac.refine.iterations", 0.0, "must be >= 1");
+            }
+            if !(r.max_shift.is_finite() && r.max_shift > 0.0) {
+                return bad("ransac.refine.max_shift", r.max_shift, "must be > 0 pixels");
+            }
+        }
         Ok(())
     }
 }
+
+/// Refined points whose residual exceeds this multiple of the median residual are left
+/// out of the final fit (about 4.4 standard deviations for Gaussian point errors, whose
+/// median distance is 1.18 σ).
+const REFINED_OUTLIER: f64 = 5.0;
 
 /// SplitMix64: a tiny, seeded, reproducible generator for drawing samples.
 struct SplitMix(u64);
@@ -119,193 +176,50 @@ impl SplitMix {
     }
 }
 
-/// Separable binomial smoothing `[1, 4, 6, 4, 1] / 16` (σ ≈ 1), reflected borders.
-fn binomial5(img: ArrayView2<'_, f32>) -> Image {
-    const K: [f32; 5] = [0.0625, 0.25, 0.375, 0.25, 0.0625];
-    let (h, w) = img.dim();
-    let refl = imaging::warp::reflect_index;
-    let mut tmp = Image::zeros((h, w));
-    tmp.axis_iter_mut(Axis(0))
-        .into_par_iter()
-        .enumerate()
-        .for_each(|(y, mut row)| {
-            let src = img.row(y);
-            for (x, v) in row.iter_mut().enumerate() {
-                *v = K
-                    .iter()
-                    .enumerate()
-                    .map(|(k, c)| c * src[refl(x as isize + k as isize - 2, w)])
-                    .sum();
-            }
-        });
-    let mut out = Image::zeros((h, w));
-    out.axis_iter_mut(Axis(0))
-        .into_par_iter()
-        .enumerate()
-        .for_each(|(y, mut row)| {
-            for (k, c) in K.iter().enumerate() {
-                row.scaled_add(*c, &tmp.row(refl(y as isize + k as isize - 2, h)));
-            }
-        });
-    out
-}
-
-/// A corner with its descriptor.
-#[derive(Debug, Clone)]
-struct Feature {
-    x: f64,
-    y: f64,
-    desc: Vec<f32>,
-}
-
-/// Descriptor half-width in samples and the sample stride in pixels.
-const DESC_HALF: isize = 4;
-const DESC_STRIDE: f64 = 2.0;
-
-fn detect(img: ArrayView2<'_, f32>, cfg: &RansacConfig) -> Vec<Feature> {
-    let (h, w) = img.dim();
-    let smooth = binomial5(img);
-    let (gx, gy) = central_gradient(smooth.view());
-    let mut xx = Image::zeros((h, w));
-    let mut xy = Image::zeros((h, w));
-    let mut yy = Image::zeros((h, w));
-    ndarray::Zip::from(&mut xx)
-        .and(&mut xy)
-        .and(&mut yy)
-        .and(&gx)
-        .and(&gy)
-        .for_each(|a, b, c, &u, &v| {
-            *a = u * u;
-            *b = u * v;
-            *c = v * v;
-        });
-    let (xx, xy, yy) = (
-        binomial5(binomial5(xx.view()).view()),
-        binomial5(binomial5(xy.view()).view()),
-        binomial5(binomial5(yy.view()).view()),
-    );
-    let k = cfg.harris_k as f32;
-    let resp = Array2::from_shape_fn((h, w), |(y, x)| {
-        let (a, b, c) = (xx[[y, x]], xy[[y, x]], yy[[y, x]]);
-        a * c - b * b - k * (a + c) * (a + c)
-    });
-    let max_r = resp.iter().cloned().fold(0.0f32, f32::max);
-    if max_r <= 0.0 {
-        return Vec::new();
-    }
-    // keep descriptors inside the image
-    let margin = (DESC_HALF as f64 * DESC_STRIDE).ceil() as usize + 2;
-    let thr = cfg.min_response as f32 * max_r;
-    let mut cand: Vec<(f32, usize, usize)> = Vec::new();
-    for y in margin..h.saturating_sub(margin) {
-        for x in margin..w.saturating_sub(margin) {
-            let r = resp[[y, x]];
-            if r <= thr {
-                continue;
-            }
-            let mut is_max = true;
-            'n: for dy in -1isize..=1 {
-                for dx in -1isize..=1 {
-                    if (dx, dy) != (0, 0)
-                        && resp[[(y as isize + dy) as usize, (x as isize + dx) as usize]] >= r
-                    {
-                        is_max = false;
-                        break 'n;
-                    }
-                }
-            }
-            if is_max {
-                cand.push((r, y, x));
-            }
-        }
-    }
-    cand.sort_by(|a, b| b.0.total_cmp(&a.0));
-    let md2 = cfg.min_distance * cfg.min_distance;
-    let mut kept: Vec<(f64, f64)> = Vec::new();
-    for &(_, y, x) in &cand {
-        if kept.len() >= cfg.max_corners {
-            break;
-        }
-        let (fx, fy) = (x as f64, y as f64);
-        if kept
-            .iter()
-            .any(|&(kx, ky)| (kx - fx).powi(2) + (ky - fy).powi(2) < md2)
-        {
-            continue;
-        }
-        // quadratic sub-pixel refinement of the response peak
-        let r = |dy: isize, dx: isize| resp[[(y as isize + dy) as usize, (x as isize + dx) as usize]] as f64;
-        let (c, l, rr, u, d) = (r(0, 0), r(0, -1), r(0, 1), r(-1, 0), r(1, 0));
-        let denx = l - 2.0 * c + rr;
-        let deny = u - 2.0 * c + d;
-        let ox = if denx < 0.0 {
-            (0.5 * (l - rr) / denx).clamp(-0.5, 0.5)
-        } else {
-            0.0
-        };
-        let oy = if deny < 0.0 {
-            (0.5 * (u - d) / deny).clamp(-0.5, 0.5)
-        } else {
-            0.0
-        };
-        kept.push((fx + ox, fy + oy));
-    }
-    let sv = smooth.view();
-    kept.into_par_iter()
-        .filter_map(|(x, y)| {
-            let mut d = Vec::with_capacity(((2 * DESC_HALF + 1) * (2 * DESC_HALF + 1)) as usize);
-            for j in -DESC_HALF..=DESC_HALF {
-                for i in -DESC_HALF..=DESC_HALF {
-                    d.push(sample(
-                        &sv,
-                        x + i as f64 * DESC_STRIDE,
-                        y + j as f64 * DESC_STRIDE,
-                        Interpolation::Bilinear,
-                        Border::Replicate,
-                    ));
-                }
-            }
-            let mean = d.iter().sum::<f32>() / d.len() as f32;
-            d.iter_mut().for_each(|v| *v -= mean);
-            let norm = d.iter().map(|v| v * v).sum::<f32>().sqrt();
-            // a flat patch has no usable descriptor
-            const MIN_NORM: f32 = 1e-3;
-            if norm < MIN_NORM {
-                return None;
-            }
-            d.iter_mut().for_each(|v| *v /= norm);
-            Some(Feature { x, y, desc: d })
-        })
-        .collect()
-}
-
-fn ssd(a: &[f32], b: &[f32]) -> f32 {
-    a.iter().zip(b).map(|(u, v)| (u - v) * (u - v)).sum()
-}
-
-/// Nearest and second nearest of `q` among `set`: (index, d1, d2).
-fn nearest2(q: &[f32], set: &[Feature]) -> (usize, f32, f32) {
-    let (mut bi, mut b1, mut b2) = (0, f32::INFINITY, f32::INFINITY);
-    for (i, f) in set.iter().enumerate() {
-        let d = ssd(q, &f.desc);
-        if d < b1 {
-            b2 = b1;
-            b1 = d;
-            bi = i;
-        } else if d < b2 {
-            b2 = d;
-        }
-    }
-    (bi, b1, b2)
-}
-
 /// A point correspondence `(x_ref, y_ref) -> (x_mov, y_mov)`.
 type Corr = ((f64, f64), (f64, f64));
 
+/// Mutual nearest neighbours that pass Lowe's ratio test. The descriptors are
+/// zero-mean and unit-norm, so their squared distance is `2 - 2 a·b`: all distances
+/// come from one matrix product.
 fn match_features(fr: &[Feature], fm: &[Feature], ratio: f64) -> Vec<Corr> {
+    if fr.is_empty() || fm.is_empty() {
+        return Vec::new();
+    }
     let r2 = (ratio * ratio) as f32;
-    let fwd: Vec<(usize, f32, f32)> = fr.par_iter().map(|f| nearest2(&f.desc, fm)).collect();
-    let bwd: Vec<usize> = fm.par_iter().map(|f| nearest2(&f.desc, fr).0).collect();
+    let a = Array2::from_shape_fn((fr.len(), DESC_LEN), |(i, k)| fr[i].desc[k]);
+    let b = Array2::from_shape_fn((fm.len(), DESC_LEN), |(j, k)| fm[j].desc[k]);
+    let dots = a.dot(&b.t());
+    // per reference feature: the nearest moving one and the two smallest distances
+    let fwd: Vec<(usize, f32, f32)> = dots
+        .axis_iter(Axis(0))
+        .into_par_iter()
+        .map(|row| {
+            let (mut bi, mut b1, mut b2) = (0, f32::INFINITY, f32::INFINITY);
+            for (j, &d) in row.iter().enumerate() {
+                let d = 2.0 - 2.0 * d;
+                if d < b1 {
+                    (b2, b1, bi) = (b1, d, j);
+                } else if d < b2 {
+                    b2 = d;
+                }
+            }
+            (bi, b1, b2)
+        })
+        .collect();
+    let bwd: Vec<usize> = dots
+        .axis_iter(Axis(1))
+        .into_par_iter()
+        .map(|col| {
+            col.iter()
+                .enumerate()
+                .fold(
+                    (0, f32::NEG_INFINITY),
+                    |best, (i, &d)| if d > best.1 { (i, d) } else { best },
+                )
+                .0
+        })
+        .collect();
     fwd.iter()
         .enumerate()
         .filter(|(i, (j, d1, d2))| *d1 < r2 * *d2 && bwd[*j] == *i)
@@ -384,6 +298,45 @@ fn reprojection(t: &Transform, c: &Corr) -> f64 {
     match t.try_apply(c.0.0, c.0.1) {
         Some((u, v)) => (u - c.1.0).hypot(v - c.1.1),
         None => f64::INFINITY,
+    }
+}
+
+/// The model refitted to the inliers `corr` with their moving points refined under `t`
+/// ([`refine`]), and the points it was fitted to; `None` when fewer than
+/// `min_inliers` points could be refined (the corners as detected stand then).
+fn refit_refined(
+    (reference, moving): (ArrayView2<'_, f32>, ArrayView2<'_, f32>),
+    model: Model,
+    frame: &Frame,
+    t: &Transform,
+    corr: &[Corr],
+    refinement: &PointRefinement,
+    min_inliers: usize,
+) -> Option<(Transform, Vec<Corr>)> {
+    let (sr, sm) = rayon::join(|| features::binomial5(reference), || features::binomial5(moving));
+    let (gx, gy) = central_gradient(sm.view());
+    let refined: Vec<Corr> =
+        refine::refine_points(sr.view(), sm.view(), (gx.view(), gy.view()), t, corr, refinement)
+            .into_iter()
+            .flatten()
+            .collect();
+    if refined.len() < min_inliers {
+        return None;
+    }
+    let t = fit(model, &refined, frame)?;
+    // a refinement that locked onto other structure stands out once the rest agree:
+    // leave out residuals beyond a robust multiple of their median
+    let mut res: Vec<f64> = refined.iter().map(|c| reprojection(&t, c)).collect();
+    res.sort_by(f64::total_cmp);
+    let limit = REFINED_OUTLIER * res.get(res.len() / 2)?;
+    let kept: Vec<Corr> = refined
+        .iter()
+        .copied()
+        .filter(|c| reprojection(&t, c) <= limit)
+        .collect();
+    match fit(model, &kept, frame) {
+        Some(r) if kept.len() >= min_inliers => Some((r, kept)),
+        _ => Some((t, refined)),
     }
 }
 
@@ -475,12 +428,22 @@ pub fn register_ransac(
             ),
         });
     }
-    let rms = (inl
-        .iter()
-        .map(|&i| reprojection(&t, &corr[i]).powi(2))
-        .sum::<f64>()
-        / inl.len() as f64)
-        .sqrt();
+    let mut fitted: Vec<Corr> = inl.iter().map(|&i| corr[i]).collect();
+    if let Some(refinement) = &cfg.refine
+        && let Some((r, points)) = refit_refined(
+            (reference, moving),
+            model,
+            &frame,
+            &t,
+            &fitted,
+            refinement,
+            cfg.min_inliers,
+        )
+    {
+        t = r;
+        fitted = points;
+    }
+    let rms = (fitted.iter().map(|c| reprojection(&t, c).powi(2)).sum::<f64>() / fitted.len() as f64).sqrt();
     Ok(crate::Registration {
         transform: t,
         iterations: it,
