@@ -211,9 +211,33 @@ fn polar_gradient(gx: ArrayView2<'_, f32>, gy: ArrayView2<'_, f32>) -> (Image, I
         .and(gy)
         .par_for_each(|m, a, &u, &v| {
             *m = u.hypot(v);
-            *a = v.atan2(u).rem_euclid(std::f32::consts::TAU);
+            *a = angle_of(v, u);
         });
     (magnitude, direction)
+}
+
+/// `atan2(y, x)` in `[0, 2π)` by a minimax polynomial (error below 2.1e-4 rad, far
+/// inside an orientation bin of 0.17 rad; libm's `atan2f` was a tenth of the time).
+fn angle_of(y: f32, x: f32) -> f32 {
+    use std::f32::consts::{FRAC_PI_2, PI, TAU};
+    let (ax, ay) = (x.abs(), y.abs());
+    let (lo, hi) = (ax.min(ay), ax.max(ay));
+    if hi == 0.0 {
+        return 0.0;
+    }
+    let a = lo / hi;
+    let s = a * a;
+    let mut r = ((-0.046_496_473 * s + 0.159_314_22) * s - 0.327_622_77) * s * a + a;
+    if ay > ax {
+        r = FRAC_PI_2 - r;
+    }
+    if x < 0.0 {
+        r = PI - r;
+    }
+    if y < 0.0 {
+        r = TAU - r;
+    }
+    r
 }
 
 /// Gaussian window of [`orientation`] about the nearest pixel, `(2R + 1)²` weights
@@ -327,12 +351,20 @@ pub(super) fn binomial5(img: ArrayView2<'_, f32>) -> Image {
         .enumerate()
         .for_each(|(y, mut row)| {
             let src = img.row(y);
-            for (x, v) in row.iter_mut().enumerate() {
-                *v = K
-                    .iter()
+            let tap = |x: usize| -> f32 {
+                K.iter()
                     .enumerate()
                     .map(|(k, c)| c * src[refl(x as isize + k as isize - 2, w)])
-                    .sum();
+                    .sum()
+            };
+            // the interior without the reflection's index arithmetic
+            let interior = 2..w.saturating_sub(2).max(2);
+            for (x, v) in row.iter_mut().enumerate() {
+                *v = if interior.contains(&x) {
+                    K[0] * (src[x - 2] + src[x + 2]) + K[1] * (src[x - 1] + src[x + 1]) + K[2] * src[x]
+                } else {
+                    tap(x)
+                };
             }
         });
     let mut out = Image::zeros((h, w));
@@ -345,4 +377,37 @@ pub(super) fn binomial5(img: ArrayView2<'_, f32>) -> Image {
             }
         });
     out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn angle_follows_atan2_all_round() {
+        for k in 0..720 {
+            let a = k as f32 * std::f32::consts::TAU / 720.0 + 0.001;
+            for r in [0.01f32, 1.0, 300.0] {
+                let (y, x) = (r * a.sin(), r * a.cos());
+                let want = y.atan2(x).rem_euclid(std::f32::consts::TAU);
+                let d = (angle_of(y, x) - want).abs();
+                assert!(
+                    d.min(std::f32::consts::TAU - d) < 2.5e-4,
+                    "angle {a}: {} vs {want}",
+                    angle_of(y, x)
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn binomial_smoothing_keeps_a_linear_ramp_inside() {
+        let img = Image::from_shape_fn((9, 12), |(y, x)| 3.0 * x as f32 - 2.0 * y as f32);
+        let s = binomial5(img.view());
+        for y in 2..7 {
+            for x in 2..10 {
+                assert!((s[[y, x]] - img[[y, x]]).abs() < 1e-4);
+            }
+        }
+    }
 }
