@@ -298,8 +298,12 @@ def main():
                                     v = ("translations kept" if c["kept_translation"]
                                          else "model kept" if c["misfit"] is not None
                                          else "translations ruled out by the residuals")
-                                    verdicts.setdefault(v, []).append(c["residual_ratio"])
-                                    note += f" [{v}, residual ratio {c['residual_ratio']:.3f}]"
+                                    ratio = c["residual_ratio"]
+                                    if ratio is None:  # one of the two registrations failed
+                                        note += f" [{v}, no residual ratio]"
+                                    else:
+                                        verdicts.setdefault(v, []).append(ratio)
+                                        note += f" [{v}, residual ratio {ratio:.3f}]"
                             if compare is not None:
                                 img2, _ = superres(frames, matrices, scale, p, d, register, compare)
                                 change = r / (eps(img2, truth) / base) - 1.0

@@ -39,7 +39,8 @@ const INPUT_BLUR: f64 = 0.5;
 const ORIENTATION_BINS: usize = 36;
 /// Gaussian window of the orientation histogram, pixels of the level.
 const ORIENTATION_SIGMA: f64 = 4.0;
-/// A patch with less contrast than this (RMS, grey levels) has no usable descriptor.
+/// A patch whose zero-mean samples have a smaller Euclidean norm than this (grey
+/// levels) has no usable descriptor.
 const MIN_NORM: f32 = 1e-3;
 /// Smallest level side corners are looked for on, pixels.
 const MIN_LEVEL_SIDE: usize = 32;

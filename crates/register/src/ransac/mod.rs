@@ -19,11 +19,13 @@
 //!    part (Lucas–Kanade with a gain and an offset per patch); the model is refitted
 //!    to the refined points, those far beyond the median residual left out.
 //!
-//! On the registration pairs of `cargo xtask peers` (`docs/results/peers.md`) the
-//! refinement takes the median error from 0.02–0.03 px to 0.004–0.007 px on the noise
-//! sets, and the pyramid and orientation let every pair of the large-motion classes
-//! (rotations up to 180°, scales 0.75–1.33) be matched, where upright single-scale
-//! patches failed on all rotated ones.
+//! On the registration pairs of `cargo xtask peers` (`docs/results/peers.md`, median
+//! `eps_ms` of the six noise sets) upright single-scale patches without refinement
+//! gave 0.022–0.034 px and failed every rotated pair of the large-motion classes
+//! (rotations of 30–180°); the pyramid and orientation match all of them (0.0014–0.0022
+//! px) and every scaled one (0.75–1.33), and the refinement takes the noise sets to
+//! 0.0034–0.0072 px, against 0.013–0.030 px for OpenCV's SIFT + RANSAC on the same
+//! pairs.
 
 mod features;
 mod refine;
@@ -40,7 +42,7 @@ use crate::lsq::{NormalEquations, null_vector};
 use crate::motion::{Frame, MAX_DOF};
 use features::{DESC_LEN, Feature, detect};
 
-/// Parameters of the RANSAC baseline.
+/// Parameters of the feature + RANSAC registration (module docs).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct RansacConfig {
     /// Most corners kept per image, over all pyramid levels in proportion to their

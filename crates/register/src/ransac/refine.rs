@@ -13,8 +13,10 @@
 //! with a gain `g` and an offset `o` per patch (local illumination), by Gauss–Newton on
 //! `δ` with `g`, `o` solved in closed form at every step (Lucas–Kanade on one
 //! point). Both images are binomial-smoothed first. A point whose patch leaves either
-//! image, whose solve is singular (an edge: no sub-pixel information along it) or whose
-//! `δ` exceeds [`PointRefinement::max_shift`] keeps its corner position.
+//! image, whose solve is ill-conditioned (an edge: no sub-pixel information along it)
+//! or whose `δ` exceeds [`PointRefinement::max_shift`] is left out of the final fit
+//! (which falls back to the corners as detected when fewer than
+//! [`super::RansacConfig::min_inliers`] points are refined).
 
 use imaging::geometry::Transform;
 use imaging::warp::{Border, Interpolation, sample};
@@ -30,8 +32,8 @@ pub struct PointRefinement {
     pub radius: usize,
     /// Most Gauss–Newton steps per point (>= 1; default 10).
     pub iterations: usize,
-    /// A point moved further than this from its corner keeps the corner, pixels (> 0;
-    /// default 1).
+    /// A point moved further than this from its corner is left out of the final fit,
+    /// pixels (> 0; default 1).
     pub max_shift: f64,
 }
 
