@@ -53,33 +53,47 @@ pub(super) struct Feature {
     pub desc: [f32; DESC_LEN],
 }
 
-/// The corners of `img` on every pyramid level, described (module docs).
-pub(super) fn detect(img: ArrayView2<'_, f32>, cfg: &RansacConfig) -> Vec<Feature> {
+/// A level binomial-smoothed, with its central-difference gradient.
+pub(super) struct Smoothed {
+    pub image: Image,
+    pub gx: Image,
+    pub gy: Image,
+}
+
+impl Smoothed {
+    pub(super) fn of(img: ArrayView2<'_, f32>) -> Self {
+        let image = binomial5(img);
+        let (gx, gy) = central_gradient(image.view());
+        Self { image, gx, gy }
+    }
+}
+
+/// The corners of `img` on every pyramid level, described (module docs), and the
+/// input smoothed as the finest level saw it (for the refinement).
+pub(super) fn detect(img: ArrayView2<'_, f32>, cfg: &RansacConfig) -> (Vec<Feature>, Smoothed) {
     let (h, w) = img.dim();
     // corners per level in proportion to its area, so the finest level keeps most
     let weights: Vec<f64> = (0..cfg.levels)
         .map(|l| cfg.level_ratio.powi(-2 * l as i32))
         .collect();
     let total: f64 = weights.iter().sum();
-    (0..cfg.levels)
+    let finest = Smoothed::of(img);
+    let features = (0..cfg.levels)
         .into_par_iter()
         .filter_map(|l| {
             let factor = cfg.level_ratio.powi(l as i32);
+            let cap = ((cfg.max_corners as f64 * weights[l] / total).ceil() as usize).max(1);
+            if l == 0 {
+                return Some(detect_level(&finest, cap, cfg));
+            }
             if ((h.min(w)) as f64) / factor < MIN_LEVEL_SIDE as f64 {
                 return None;
             }
-            let cap = ((cfg.max_corners as f64 * weights[l] / total).ceil() as usize).max(1);
-            let level;
-            let view = if l == 0 {
-                img
-            } else {
-                let psf = Psf::Gaussian {
-                    sigma: INPUT_BLUR * (factor * factor - 1.0).sqrt(),
-                };
-                level = decimate(img, factor, &psf).ok()?;
-                level.view()
+            let psf = Psf::Gaussian {
+                sigma: INPUT_BLUR * (factor * factor - 1.0).sqrt(),
             };
-            let mut found = detect_level(view, cap, cfg);
+            let level = decimate(img, factor, &psf).ok()?;
+            let mut found = detect_level(&Smoothed::of(level.view()), cap, cfg);
             // level pixel centre X sits at input (X + 0.5) factor - 0.5
             for f in &mut found {
                 f.x = (f.x + 0.5) * factor - 0.5;
@@ -88,22 +102,22 @@ pub(super) fn detect(img: ArrayView2<'_, f32>, cfg: &RansacConfig) -> Vec<Featur
             Some(found)
         })
         .flatten()
-        .collect()
+        .collect();
+    (features, finest)
 }
 
 /// Harris corners of one level, at most `cap`, described in the level's pixels.
-fn detect_level(img: ArrayView2<'_, f32>, cap: usize, cfg: &RansacConfig) -> Vec<Feature> {
-    let (h, w) = img.dim();
-    let smooth = binomial5(img);
-    let (gx, gy) = central_gradient(smooth.view());
+fn detect_level(level: &Smoothed, cap: usize, cfg: &RansacConfig) -> Vec<Feature> {
+    let (h, w) = level.image.dim();
+    let (gx, gy) = (&level.gx, &level.gy);
     let mut xx = Image::zeros((h, w));
     let mut xy = Image::zeros((h, w));
     let mut yy = Image::zeros((h, w));
     ndarray::Zip::from(&mut xx)
         .and(&mut xy)
         .and(&mut yy)
-        .and(&gx)
-        .and(&gy)
+        .and(gx)
+        .and(gy)
         .for_each(|a, b, c, &u, &v| {
             *a = u * u;
             *b = u * v;
@@ -186,7 +200,7 @@ fn detect_level(img: ArrayView2<'_, f32>, cap: usize, cfg: &RansacConfig) -> Vec
         };
         kept.push((fx + ox, fy + oy));
     }
-    let sv = smooth.view();
+    let sv = level.image.view();
     let polar = cfg
         .oriented
         .then(|| (polar_gradient(gx.view(), gy.view()), orientation_window()));
@@ -342,7 +356,7 @@ fn describe(img: &ArrayView2<'_, f32>, x: f64, y: f64, angle: f64) -> Option<[f3
 }
 
 /// Separable binomial smoothing `[1, 4, 6, 4, 1] / 16` (σ ≈ 1), reflected borders.
-pub(super) fn binomial5(img: ArrayView2<'_, f32>) -> Image {
+fn binomial5(img: ArrayView2<'_, f32>) -> Image {
     const K: [f32; 5] = [0.0625, 0.25, 0.375, 0.25, 0.0625];
     let (h, w) = img.dim();
     let refl = imaging::warp::reflect_index;

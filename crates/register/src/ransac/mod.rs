@@ -37,10 +37,9 @@ use ndarray::{Array2, ArrayView2, Axis};
 use rayon::prelude::*;
 
 use crate::error::{Error, Result};
-use crate::gradient::central_gradient;
 use crate::lsq::{NormalEquations, null_vector};
 use crate::motion::{Frame, MAX_DOF};
-use features::{DESC_LEN, Feature, detect};
+use features::{DESC_LEN, Feature, Smoothed, detect};
 
 /// Parameters of the feature + RANSAC registration (module docs).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -304,10 +303,11 @@ fn reprojection(t: &Transform, c: &Corr) -> f64 {
 }
 
 /// The model refitted to the inliers `corr` with their moving points refined under `t`
-/// ([`refine`]), and the points it was fitted to; `None` when fewer than
-/// `min_inliers` points could be refined (the corners as detected stand then).
+/// ([`refine`]) on the smoothed images, and the points it was fitted to; `None` when
+/// fewer than `min_inliers` points could be refined (the corners as detected stand
+/// then).
 fn refit_refined(
-    (reference, moving): (ArrayView2<'_, f32>, ArrayView2<'_, f32>),
+    (reference, moving): (&Smoothed, &Smoothed),
     model: Model,
     frame: &Frame,
     t: &Transform,
@@ -315,13 +315,10 @@ fn refit_refined(
     refinement: &PointRefinement,
     min_inliers: usize,
 ) -> Option<(Transform, Vec<Corr>)> {
-    let (sr, sm) = rayon::join(|| features::binomial5(reference), || features::binomial5(moving));
-    let (gx, gy) = central_gradient(sm.view());
-    let refined: Vec<Corr> =
-        refine::refine_points(sr.view(), sm.view(), (gx.view(), gy.view()), t, corr, refinement)
-            .into_iter()
-            .flatten()
-            .collect();
+    let refined: Vec<Corr> = refine::refine_points(reference, moving, t, corr, refinement)
+        .into_iter()
+        .flatten()
+        .collect();
     if refined.len() < min_inliers {
         return None;
     }
@@ -351,7 +348,7 @@ pub fn register_ransac(
 ) -> Result<crate::Registration> {
     cfg.validate()?;
     let frame = Frame::of_dim(reference.dim());
-    let (fr, fm) = rayon::join(|| detect(reference, cfg), || detect(moving, cfg));
+    let ((fr, smooth_ref), (fm, smooth_mov)) = rayon::join(|| detect(reference, cfg), || detect(moving, cfg));
     if fr.len() < cfg.min_inliers || fm.len() < cfg.min_inliers {
         return Err(Error::TooLittleTexture {
             which: if fr.len() < fm.len() {
@@ -433,7 +430,7 @@ pub fn register_ransac(
     let mut fitted: Vec<Corr> = inl.iter().map(|&i| corr[i]).collect();
     if let Some(refinement) = &cfg.refine
         && let Some((r, points)) = refit_refined(
-            (reference, moving),
+            (&smooth_ref, &smooth_mov),
             model,
             &frame,
             &t,

@@ -24,6 +24,7 @@ use ndarray::ArrayView2;
 use rayon::prelude::*;
 
 use super::Corr;
+use super::features::Smoothed;
 
 /// Parameters of the correspondence refinement ([`super::RansacConfig::refine`]).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -53,18 +54,20 @@ const CONVERGED_STEP: f64 = 1e-3;
 const MIN_CONDITION: f64 = 1e-3;
 
 /// The correspondences with their moving points refined under `t` (module docs),
-/// `None` where the refinement failed. `reference` and `moving` are the smoothed
-/// images; `moving_gradient` is the moving image's `(∂/∂x, ∂/∂y)`.
+/// `None` where the refinement failed, on the smoothed images (the finest level of
+/// the features).
 pub(super) fn refine_points(
-    reference: ArrayView2<'_, f32>,
-    moving: ArrayView2<'_, f32>,
-    moving_gradient: (ArrayView2<'_, f32>, ArrayView2<'_, f32>),
+    reference: &Smoothed,
+    moving: &Smoothed,
     t: &Transform,
     corr: &[Corr],
     cfg: &PointRefinement,
 ) -> Vec<Option<Corr>> {
+    let gradient = (moving.gx.view(), moving.gy.view());
     corr.par_iter()
-        .map(|&c| refine_point(reference, moving, moving_gradient, t, c, cfg).map(|q| (c.0, q)))
+        .map(|&c| {
+            refine_point(reference.image.view(), moving.image.view(), gradient, t, c, cfg).map(|q| (c.0, q))
+        })
         .collect()
 }
 
@@ -194,11 +197,7 @@ mod tests {
         .unwrap()
         .image
         .mapv(|v| 0.7 * v + 20.0);
-        let (sr, sm) = (
-            super::super::features::binomial5(reference.view()),
-            super::super::features::binomial5(moving.view()),
-        );
-        let (gx, gy) = crate::gradient::central_gradient(sm.view());
+        let (sr, sm) = (Smoothed::of(reference.view()), Smoothed::of(moving.view()));
         let offsets = [(0.3, -0.2), (-0.4, 0.3), (0.5, 0.25), (-0.2, -0.55)];
         let mut corr = Vec::new();
         for (k, y) in (40..=120).step_by(20).enumerate() {
@@ -209,14 +208,7 @@ mod tests {
                 corr.push(((px, py), (qx + ox, qy + oy)));
             }
         }
-        let refined = refine_points(
-            sr.view(),
-            sm.view(),
-            (gx.view(), gy.view()),
-            &t,
-            &corr,
-            &PointRefinement::default(),
-        );
+        let refined = refine_points(&sr, &sm, &t, &corr, &PointRefinement::default());
         let mut errors: Vec<f64> = refined
             .iter()
             .flatten()
