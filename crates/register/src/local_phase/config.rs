@@ -131,16 +131,26 @@ pub struct PhaseConfig {
     pub max_residual: f64,
     /// A converged estimate under which the two images, divided by their local means
     /// ([`PhaseConfig::illumination_sigma`]) and aligned, correlate below this
-    /// (default 0.8; measured at most one pyramid level down) gets a second opinion:
+    /// (default 0.9; measured at most one pyramid level down) gets a second opinion:
     /// [`register_phase`](super::register_phase) also runs from the other initialisations and keeps the fit
     /// under which the images correlate best; -1 disables. Correct fits, even under
-    /// strong noise, varying blur, uneven light and JPEG, correlate well above it; a
-    /// false fit that the iterations settled on from a poor start (a rotation or
-    /// scale beyond the translation correlation's reach) leaves the images largely
-    /// unrelated. The registration tables of `cargo xtask tables` are unchanged by
-    /// it; on 360 rotated and scaled views of procedural scenes
-    /// (`cargo run --release -p register --example false_fits`) it turns 14 silent
-    /// wrong answers into 0.
+    /// strong noise, varying blur, uneven light and JPEG, correlate above it (the
+    /// registration tables of `cargo xtask tables` and the peer comparison of `cargo
+    /// xtask peers` are unchanged by it); a false fit that the iterations settled on
+    /// from a poor start (a rotation or scale beyond the translation correlation's
+    /// reach) leaves the images largely unrelated. Rotated and scaled views of
+    /// procedural scenes (`cargo run --release -p register --example false_fits`;
+    /// similarity / affine model) give 15 / 12 silent wrong answers without it on
+    /// 256 x 256 views, 25 / 45 on 96 x 96 views (one pyramid level, rotated by
+    /// 8–17°) and 29 / 46 on those views imaged at a third of the resolution with blur
+    /// and noise; with it, none. A threshold of 0.8, as before, did as well there but
+    /// not on photographs' small frames, whose false fits align part of the frame and
+    /// correlate better: an affine shear that halves a frame's rotation. On the x3
+    /// bursts of `xtask/studies/psf_photos.py --register --rotation 20 --policies
+    /// auto` (85 x 85 frames rotated by up to 20°), 0.8 left the bursts of one
+    /// photograph with mean registration errors of 0.57–0.90 LR px; 0.9 brings them to
+    /// 0.005–0.034, the frames the pipeline dropped over the 120 bursts from 28 to 8
+    /// and the geometric-mean `eps_re` over bicubic's from 0.722 to 0.720.
     pub second_opinion_correlation: f64,
     /// Standard deviation (pixels of each level) of the local mean each image is
     /// divided by before filtering; 0 disables (default 16).
@@ -206,7 +216,7 @@ impl Default for PhaseConfig {
             irls_sweeps: 2,
             min_used_fraction: 0.01,
             max_residual: 1.2,
-            second_opinion_correlation: 0.8,
+            second_opinion_correlation: 0.9,
             illumination_sigma: 16.0,
             truncate: 3.0,
             sample_stride: 3,
