@@ -34,7 +34,8 @@
 //! translation is weighed against a translation-only one, and the transforms whose
 //! reconstruction predicts the frames better are kept (aliasing biases the richer
 //! model's extra terms; JSON `motion_comparison`: the ratio of the two registrations'
-//! residuals, both misfits in grey levels and each reconstruction's solver iterations
+//! residuals (null when translations lost half the frames the model registered or more),
+//! both misfits in grey levels and each reconstruction's solver iterations
 //! (null when the residual ratio alone ruled translations out) and
 //! `kept_translation`; `--keep-model` skips it); then the registered transforms are
 //! refined against the reconstruction — each frame re-registered to the frame the model

@@ -238,8 +238,9 @@ pub struct PipelineOutput {
 pub struct MotionComparison {
     /// Median over the frames both registrations kept of the translation-only
     /// registration's residual over the registration's own
-    /// ([`register::Registration::residual`]); NaN when no frame has both residuals
-    /// finite and positive.
+    /// ([`register::Registration::residual`]), each frame the registration kept and
+    /// the translations lost (failed or dropped) counted as infinity; NaN when there
+    /// is no frame of either kind.
     pub residual_ratio: f64,
     /// The reconstructions' verdict; `None` when `residual_ratio` exceeded
     /// [`RefineConfig::max_residual_ratio`], which rules translations out without one.
@@ -498,14 +499,33 @@ impl Pipeline {
             blur_field: None,
             ..*rc
         };
+        // both sets judged on the same frames: a set that reconstructs from fewer
+        // frames fits those more closely
+        let on_both = |b: &RegisteredBurst| -> Vec<(f64, Option<String>)> {
+            b.prior
+                .iter()
+                .enumerate()
+                .map(|(k, p)| {
+                    if k == reference || both[k] {
+                        p.clone()
+                    } else {
+                        (0.0, p.1.clone())
+                    }
+                })
+                .collect()
+        };
         let solve = |b: &RegisteredBurst, cfg: &ReconstructionConfig| {
-            reconstruct_weighted(frames, &b.transforms, reference, Some(&b.prior), cfg)
+            reconstruct_weighted(frames, &b.transforms, reference, Some(&on_both(b)), cfg)
         };
         let misfit = |b: &RegisteredBurst, r: &Reconstruction| {
             burst_misfit(frames, &b.transforms, reference, &both, r, rc, refine.margin)
         };
-        // a reconstruction that needed a single solve is the quick one already
-        let (given, iterations) = if rec.passes == 1 {
+        // the registration's own frames are all in `both` when the translations lost
+        // none of them
+        let same_frames = (0..frames.len()).all(|k| k == reference || both[k] || burst.prior[k].0 <= 0.0);
+        // a reconstruction that needed a single solve on the same frames is the quick
+        // one already
+        let (given, iterations) = if rec.passes == 1 && same_frames {
             (misfit(&burst, &rec)?, rec.solve.iterations)
         } else {
             let r = solve(&burst, &quick)?;
@@ -638,9 +658,19 @@ fn burst_misfit(
     Ok((used.iter().map(|m| m * m).sum::<f64>() / used.len().max(1) as f64).sqrt())
 }
 
-/// Median over the frames flagged in `on` of `alt`'s registration residual over
-/// `given`'s (frames with both finite and positive); NaN when there is none.
+/// Median of `alt`'s registration residual over `given`'s, over the frames flagged in
+/// `on` (both residuals finite and positive) and the frames `given` kept but `alt`
+/// did not (failed, or dropped as outlying), which count as infinitely worse: a
+/// model that cannot register a frame the other registers does not explain it. NaN
+/// when there is no frame of either kind.
 fn median_residual_ratio(alt: &RegisteredBurst, given: &RegisteredBurst, on: &[bool]) -> f64 {
+    let lost = given
+        .prior
+        .iter()
+        .zip(&alt.prior)
+        .zip(&given.results)
+        .filter(|((g, a), r)| r.is_some() && g.0 > 0.0 && a.0 <= 0.0)
+        .count();
     let mut ratios: Vec<f64> = alt
         .results
         .iter()
@@ -651,6 +681,7 @@ fn median_residual_ratio(alt: &RegisteredBurst, given: &RegisteredBurst, on: &[b
             _ => None,
         })
         .filter(|r| r.is_finite() && *r > 0.0)
+        .chain(std::iter::repeat_n(f64::INFINITY, lost))
         .collect();
     ratios.sort_by(f64::total_cmp);
     match ratios.len() {

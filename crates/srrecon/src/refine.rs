@@ -80,7 +80,14 @@
 //! registrations' own residuals ([`register::Registration::residual`]) show a real
 //! rotation already: when the translations' is more than
 //! [`RefineConfig::max_residual_ratio`] (1.5) times the richer model's (median over
-//! the frames), the local shifts are no shift and nothing is reconstructed. And the
+//! the frames), the local shifts are no shift and nothing is reconstructed. A frame
+//! the richer model registers and translations do not (failed or dropped) counts as
+//! an infinite ratio, and the two sets are solved and judged on the frames both kept
+//! only: over fewer frames a reconstruction fits them more closely. Before, a burst
+//! rotated by up to 20° (x3 `phone_a`, σ 0.5, in `psf_photos.py --register
+//! --rotation 20 --policies auto`), whose translation-only registration failed on 8
+//! of its 9 frames, kept the translations on the one frame left, and its
+//! reconstruction from two frames. And the
 //! translations' solve gets at most the iterations the registration's own needed
 //! ([`RefineConfig::comparison_budget`]): a wrong set converges slowly, a right one
 //! about as fast. On the photographs (the study prints the verdicts and ratios) the 59

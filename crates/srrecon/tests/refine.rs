@@ -506,6 +506,36 @@ fn translations_the_local_shifts_rule_out_are_not_reconstructed() {
 }
 
 #[test]
+fn translations_that_lose_frames_are_judged_on_the_frames_they_kept() {
+    // a rotated burst whose translation-only registration fails on all frames but one
+    // (an 85 px photograph frame turned by 10 degrees leaves a residual above the
+    // registration's limit): over that one frame alone a reconstruction from it
+    // and the reference fits it closely, so the failures themselves count against
+    // the translations
+    let (frames, truth) = moved_burst(1.5, 22);
+    let dim = frames[0].dim();
+    let exact: Vec<Transform> = truth.iter().map(|t| t.generalised_to(Model::Affine)).collect();
+    let shifts = shifts_at_centre(&truth, dim);
+    let mut registrar = Scripted::new(&frames, &exact, Some(&shifts));
+    // only the reference and frame 1 are known to the translation-only registration
+    registrar.translations.as_mut().unwrap().truncate(2);
+    let c = compare_with(&frames, &registrar, RefineConfig::default());
+    assert_eq!(c.residual_ratio, f64::INFINITY, "{c:?}");
+    assert!(c.misfits.is_none() && !c.kept_translation, "{c:?}");
+    // one frame lost of five: the median stays finite, and both sets are solved on
+    // the four frames both kept; the real rotation still keeps the richer model
+    let mut registrar = Scripted::new(&frames, &exact, Some(&shifts));
+    registrar.translations.as_mut().unwrap().truncate(5);
+    let c = compare_with(&frames, &registrar, RefineConfig::default());
+    assert_eq!(c.residual_ratio, 1.0, "{c:?}");
+    let m = c.misfits.expect("equal residuals rule nothing out");
+    assert!(
+        !c.kept_translation && m.misfit < 0.9 * m.translation_misfit,
+        "{c:?}"
+    );
+}
+
+#[test]
 fn an_iteration_cap_lowers_only_the_map_solvers_limit() {
     use srrecon::Solver;
     use srrecon::map::MapConfig;
