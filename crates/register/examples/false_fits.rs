@@ -77,12 +77,8 @@ impl Views {
         let (side, pad) = (self.side * self.factor, self.side * self.factor / 2);
         let big = render(scene, (side + 2 * pad, side + 2 * pad), seed).expect("render");
         let crop = Transform::translation(pad as f64, pad as f64);
-        // view pixel x sits at rendered pixel f x + (f - 1) / 2 (DESIGN.md resampling)
-        let to_fine = Transform::affine(f, 0.0, 0.0, f, 0.5 * (f - 1.0), 0.5 * (f - 1.0));
-        let fine_truth = to_fine
-            .compose(truth)
-            .compose(&to_fine.inverse().expect("invertible"));
-        let inv = fine_truth.inverse().expect("invertible");
+        // the motion between the renderings (DESIGN.md resampling convention)
+        let inv = truth.rescaled(f).and_then(|t| t.inverse()).expect("invertible");
         let opts = WarpOptions::default();
         let view = |t: &Transform, k: u64| {
             let img = warp(big.view(), t, (side, side), &opts).expect("warp").image;
