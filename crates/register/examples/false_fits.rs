@@ -4,7 +4,9 @@
 //!
 //! Each pair is a crop of a procedural scene and the same window of the scene under a
 //! similarity about the crop centre (so real content fills what the reference does not
-//! see): scenes `buildings`, `text`, `texture`, `foliage`, `mixed`, seeds 0..12. Three
+//! see): scenes `buildings`, `text`, `texture`, `foliage`, `mixed` and `sinusoids`
+//! (a mixture of oriented sinusoids: nearly periodic, and nearly unchanged by a turn
+//! of 180°), seeds 0..12. Three
 //! kinds of view:
 //! - 256 x 256 under six motions (rotations 4–25°, scales 0.85–1.2, shifts up to
 //!   30 px);
@@ -146,6 +148,7 @@ fn main() {
                 Scene::Texture,
                 Scene::Foliage,
                 Scene::Mixed,
+                Scene::Sinusoids,
             ] {
                 for seed in 0..12u64 {
                     for (k, &(deg, s, tx, ty)) in v.motions.iter().enumerate() {

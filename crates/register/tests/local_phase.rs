@@ -118,6 +118,56 @@ fn periodic_texture_is_refused_as_ambiguous() {
     assert!(matches!(r, Err(Error::AmbiguousTexture { .. })), "{r:?}");
 }
 
+/// A view can repeat where the other's window does not: a rotated view of a `mixed`
+/// scene that takes in more of its periodic part. The refusal must not depend on
+/// which image is called the reference.
+#[test]
+fn periodic_texture_in_either_image_is_refused() {
+    use imaging::scenes::Scene;
+    let dim = (256, 256);
+    let truth = affine_about_centre(dim, 14.0, 1.03, 0.0, 20.0, -20.0).generalised_to(Model::Similarity);
+    let (a, b) = views_of_one_scene(Scene::Mixed, 9, dim, &truth);
+    let cfg = Config::new(Method::Phase, Model::Similarity);
+    let strength = |img: &imaging::Image| {
+        register::periodicity::periodicity(img.view(), &Default::default())
+            .unwrap()
+            .0
+    };
+    // the case must have one view below the threshold and one above it
+    assert!(strength(&a) < cfg.phase.max_periodicity, "{}", strength(&a));
+    assert!(strength(&b) >= cfg.phase.max_periodicity, "{}", strength(&b));
+    for (reference, moving, which) in [(&a, &b, "moving"), (&b, &a, "reference")] {
+        let r = register(reference.view(), moving.view(), &cfg);
+        assert!(
+            matches!(r, Err(Error::AmbiguousTexture { which: w, .. }) if w == which),
+            "{r:?}"
+        );
+    }
+}
+
+/// Small views (96 x 96) of a sinusoid mixture, turned by 9.6° and 17.2°: the run
+/// from the translation correlation fails, and the first retry to converge is a false
+/// fit (from the identity, correlating 0.26, 16 px off; from Fourier–Mellin a turn of
+/// 180°, correlating 0.95, 75 px off). Every retry is run and the best-correlated
+/// (corner features, 0.996 and 0.998) wins.
+#[test]
+fn a_failed_run_keeps_the_best_correlated_retry() {
+    use imaging::scenes::Scene;
+    let dim = (96, 96);
+    for (seed, deg, tx, ty) in [(7, 9.6, 7.0, -7.0), (8, 17.2, 12.0, -12.0)] {
+        let truth = affine_about_centre(dim, deg, 1.0, 0.0, tx, ty).generalised_to(Model::Similarity);
+        let (reference, moving) = views_of_one_scene(Scene::Sinusoids, seed, dim, &truth);
+        let got = register(
+            reference.view(),
+            moving.view(),
+            &Config::new(Method::Phase, Model::Similarity),
+        )
+        .unwrap();
+        let e = eps_ms(&got.transform, &truth, dim);
+        assert!(e < 0.05, "seed {seed}: eps_ms {e:.3} px");
+    }
+}
+
 /// Pairs on which the iterations, started from the weak translation correlation of a
 /// rotated and scaled view, settle on a false fit with a plausible residual (found by
 /// a search over procedural scenes). The aligned images do not correlate under such a

@@ -175,9 +175,10 @@ pub struct PhaseConfig {
     /// a result to be accepted (default 0.3).
     pub min_overlap: f64,
     /// Periodic texture (autocorrelation repeat strength at or above this, see
-    /// [`crate::periodicity`]) is refused with [`Error::AmbiguousTexture`]: its
-    /// registration is only determined modulo the period (default 0.8; 1.0 or more
-    /// disables the check). Measured on a pyramid level of at most 512 pixels a side.
+    /// [`crate::periodicity`], in the reference or the moving image) is refused with
+    /// [`Error::AmbiguousTexture`]: its registration is only determined modulo the
+    /// period (default 0.8; 1.0 or more disables the check). Measured on a pyramid
+    /// level of at most 256 pixels a side.
     pub max_periodicity: f64,
     /// Kernel truncation of the Gabor filters in standard deviations (default 3).
     pub truncate: f64,

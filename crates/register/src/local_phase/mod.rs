@@ -60,12 +60,12 @@
 //! Safeguards (never a silent wrong answer): a coarse level without usable texture is
 //! skipped; a level whose iterations wander beyond any capture range is discarded; a
 //! result with less than [`PhaseConfig::min_overlap`] overlap or an absurd scale is an
-//! error; a failed run is retried from the other initialisations (the last of them
+//! error; a failed run is retried from every other initialisation (the last of them
 //! corner features matched by RANSAC, [`Init::Features`]), and a converged one
 //! under which the images do not match (correlation below
-//! [`PhaseConfig::second_opinion_correlation`]) is compared with runs from them, the
-//! best-correlated fit winning; periodic texture,
-//! whose registration is only defined modulo its period, is refused
+//! [`PhaseConfig::second_opinion_correlation`]) is compared with runs from them; of
+//! the runs that converge, the best-correlated fit wins; periodic texture in either
+//! image, whose registration is only defined modulo its period, is refused
 //! ([`PhaseConfig::max_periodicity`]).
 //!
 //! Illumination: the zero-mean filters ignore a locally constant offset, and phase
@@ -183,20 +183,27 @@ const MAX_INIT_SHIFT: f64 = 0.5;
 /// capture happens, so a reduced image suffices.
 const PERIODICITY_MAX_SIDE: usize = 256;
 
-/// Refuses periodic references (see [`PhaseConfig::max_periodicity`]).
-fn check_periodicity(reference: ArrayView2<'_, f32>, max: f64) -> Result<()> {
-    let mut img = reference.to_owned();
-    while img.dim().0.max(img.dim().1) > PERIODICITY_MAX_SIDE {
-        img = crate::pyramid::downsample(img.view());
-    }
-    let (strength, lag) = crate::periodicity::periodicity(img.view(), &Default::default())?;
-    if strength >= max {
-        return Err(Error::AmbiguousTexture {
-            which: "reference",
-            strength,
-            lag_x: lag.0,
-            lag_y: lag.1,
-        });
+/// Refuses periodic texture in either image (see [`PhaseConfig::max_periodicity`]):
+/// the repeat a window shows depends on what it holds, so the moving view can repeat
+/// where the reference's window does not.
+fn check_periodicity(reference: ArrayView2<'_, f32>, moving: ArrayView2<'_, f32>, max: f64) -> Result<()> {
+    let strength = |img: ArrayView2<'_, f32>| {
+        let mut img = img.to_owned();
+        while img.dim().0.max(img.dim().1) > PERIODICITY_MAX_SIDE {
+            img = crate::pyramid::downsample(img.view());
+        }
+        crate::periodicity::periodicity(img.view(), &Default::default())
+    };
+    let (r, m) = rayon::join(|| strength(reference), || strength(moving));
+    for (which, (strength, lag)) in [("reference", r?), ("moving", m?)] {
+        if strength >= max {
+            return Err(Error::AmbiguousTexture {
+                which,
+                strength,
+                lag_x: lag.0,
+                lag_y: lag.1,
+            });
+        }
     }
     Ok(())
 }
@@ -271,9 +278,12 @@ fn plausible(
 ///
 /// If the configured initialisation leads to a failure (non-convergence, an
 /// implausible estimate or too little texture on the way), the registration is
-/// retried from the other initialisations (Fourier–Mellin, phase correlation, the
-/// identity, then corner features matched by RANSAC) before the first error is
-/// returned. Fine periodic texture, for example, can defeat phase
+/// retried from every other initialisation (Fourier–Mellin, phase correlation, the
+/// identity, corner features matched by RANSAC) and the fit under which the images
+/// correlate best is returned, or the first error if none converges. The first
+/// retry to converge is not necessarily right: on small views of a sinusoid
+/// mixture it was a 180° turn correlating 0.95 where the true fit correlates 0.998.
+/// Fine periodic texture, for example, can defeat phase
 /// correlation on a coarse level while the log-polar spectrum still fixes rotation
 /// and scale.
 pub fn register_phase(
@@ -304,21 +314,24 @@ pub fn register_phase(
             c
         })
     };
+    // the runs from the other initialisations that converge, with their correlations
+    let runs = || others().filter_map(|c| register_phase_once(reference, moving, &c).ok());
     match first {
         // A fit under which the images do not match can be a false one that the
         // iterations settled on from a poor start (a rotation or scale beyond the
         // translation correlation's reach, say), with a plausible residual: runs from
         // the other initialisations give a second opinion, and the fit under which the
         // images correlate best is kept.
-        Ok((r, corr)) if cfg.initial.is_none() && corr < cfg.phase.second_opinion_correlation => Ok(others()
-            .filter_map(|c| register_phase_once(reference, moving, &c).ok())
+        Ok((r, corr)) if cfg.initial.is_none() && corr < cfg.phase.second_opinion_correlation => Ok(runs()
             .fold((r, corr), |best, cand| if cand.1 > best.1 { cand } else { best })
             .0),
         Ok((r, _)) => Ok(r),
-        Err(e) if cfg.initial.is_none() && retryable(&e) => others()
-            .find_map(|c| register_phase_once(reference, moving, &c).ok())
-            .map(|(r, _)| r)
-            .ok_or(e),
+        // A failed run is retried from every other initialisation and, as for a second
+        // opinion, the best-correlated fit is kept: the first retry to converge can be
+        // a false fit.
+        Err(e) if cfg.initial.is_none() && retryable(&e) => {
+            runs().max_by(|a, b| a.1.total_cmp(&b.1)).map(|(r, _)| r).ok_or(e)
+        }
         Err(e) => Err(e),
     }
 }
@@ -356,7 +369,7 @@ fn register_phase_once(
     let (periodic, (pr, pm)) = rayon::join(
         || {
             if pc.max_periodicity < 1.0 {
-                check_periodicity(reference, pc.max_periodicity)
+                check_periodicity(reference, moving, pc.max_periodicity)
             } else {
                 Ok(())
             }
