@@ -13,13 +13,14 @@ worse than bicubic.
 
     HQ_PEER_PYTHON=/path/to/python-with-numpy-and-opencv
     cargo build --release -p hqimage-cli
-    $HQ_PEER_PYTHON xtask/studies/psf_photos.py [--register] [--rotation DEG] [--jpeg Q [--as-png [--crop-offset]]] [--bin PATH] [--policies P,...] [PHOTO...]
+    $HQ_PEER_PYTHON xtask/studies/psf_photos.py [--register] [--rotation DEG] [--stretch F] [--jpeg Q [--as-png [--crop-offset]]] [--bin PATH] [--policies P,...] [PHOTO...]
 
 `--register` leaves the transforms to the CLI's registration (default phase) instead
 of passing the true ones, and reports the registration error (displacement at the
 frame centre, LR px, mean over frames 1..) and, on the aliased bursts where the CLI
-weighs its model against translations, the verdict and the ratio of the two
-registrations' residuals (JSON `motion_comparison`); with `--cli-args --blur-field`
+weighs its model against simpler ones (translations, then similarities), each
+verdict and the ratio of the two registrations' residuals (JSON
+`motion_comparisons`); with `--cli-args --blur-field`
 each run notes the fraction of the misfit the CLI's per-frame blur fields explain (JSON
 `blur_field_explained`); `--compare-args "ARGS"` runs every burst a second time with
 ARGS instead of the `--cli-args` and reports the change per burst and in summary;
@@ -28,7 +29,9 @@ ARGS instead of the `--cli-args` and reports the change per burst and in summary
 `hqimage superres` run (e.g. `--cli-args --no-refine` to leave out the refinement of
 the registration against the reconstruction, `srrecon::refine`); `--rotation DEG`
 rotates every frame but the reference by up to DEG degrees about its centre as well
-(default 0: shifts only); `--jpeg Q` stores every frame as an OpenCV JPEG of quality Q
+(default 0: shifts only); `--stretch F` stretches every frame but the reference by a
+factor of up to 1 + F along a random axis and shrinks it as much across (an affine
+motion, no similarity); `--jpeg Q` stores every frame as an OpenCV JPEG of quality Q
 (the CLI reads the JPEG files; bicubic interpolates the decoded reference frame), and
 with `--as-png` as well the decoded JPEG frames are written as PNG files instead (no
 quantisation table in the files: the CLI must find the compression in the pixels), and
@@ -109,10 +112,12 @@ def blur(hr, psf):
     return cv2.sepFilter2D(hr, -1, t, t, borderType=cv2.BORDER_REFLECT)
 
 
-def simulate(hr, scale, psf, frames, noise, seed, rotation=0.0):
+def simulate(hr, scale, psf, frames, noise, seed, rotation=0.0, stretch=0.0):
     """Frames and true matrices H_k (reference LR -> frame k LR, x_mov = H x_ref): frame k
-    shows at pixel p the reference point R_k (p - c) + c + d_k, c the frame centre, d_k a
-    shift of up to 2 LR px and R_k a rotation of up to `rotation` degrees (0: shifts only)."""
+    shows at pixel p the reference point R_k S_k (p - c) + c + d_k, c the frame centre, d_k a
+    shift of up to 2 LR px, R_k a rotation of up to `rotation` degrees (0: shifts only) and
+    S_k a stretch by 1 + s along an axis at a random angle and by 1 / (1 + s) across it,
+    |s| up to `stretch` (0: none; with it the motion is affine, not a similarity)."""
     rng = np.random.default_rng(seed)
     b = blur(hr, psf).astype(np.float32)
     h, w = int(hr.shape[0] / scale), int(hr.shape[1] / scale)
@@ -124,13 +129,17 @@ def simulate(hr, scale, psf, frames, noise, seed, rotation=0.0):
         d = np.zeros(2) if k == 0 else rng.uniform(-2, 2, 2)
         th = 0.0 if k == 0 or rotation == 0 else math.radians(rng.uniform(-rotation, rotation))
         r = np.array([[math.cos(th), -math.sin(th)], [math.sin(th), math.cos(th)]])
+        if k > 0 and stretch > 0:
+            a, st = rng.uniform(0, math.pi), 1 + rng.uniform(-stretch, stretch)
+            u = np.array([[math.cos(a), -math.sin(a)], [math.sin(a), math.cos(a)]])
+            r = r @ u @ np.diag([st, 1 / st]) @ u.T
         q = r @ p + c[:, None] + d[:, None]
         # LR pixel j centre sits at HR (j + 0.5) S - 0.5 (DESIGN.md resampling convention)
         mx = ((q[0] + 0.5) * scale - 0.5).reshape(h, w).astype(np.float32)
         my = ((q[1] + 0.5) * scale - 0.5).reshape(h, w).astype(np.float32)
         y = cv2.remap(b, mx, my, cv2.INTER_CUBIC, borderMode=cv2.BORDER_REFLECT)
         out.append(np.clip(np.round(y + rng.normal(0, noise, y.shape)), 0, 255))
-        ri = r.T
+        ri = np.linalg.inv(r)
         t = c - ri @ (c + d)
         matrices.append([[ri[0, 0], ri[0, 1], t[0]], [ri[1, 0], ri[1, 1], t[1]], [0.0, 0.0, 1.0]])
     return out, matrices
@@ -218,6 +227,11 @@ def main():
         i = argv.index("--rotation")
         rotation = float(argv[i + 1])
         argv = argv[:i] + argv[i + 2:]
+    stretch = 0.0
+    if "--stretch" in argv:
+        i = argv.index("--stretch")
+        stretch = float(argv[i + 1])
+        argv = argv[:i] + argv[i + 2:]
     extra = []
     if "--cli-args" in argv:
         i = argv.index("--cli-args")
@@ -250,7 +264,7 @@ def main():
                 for psf in psfs:
                     for noise in [1.0, 4.0]:
                         burst += 1
-                        frames, matrices = simulate(hr, scale, psf, nframes, noise, 1, rotation)
+                        frames, matrices = simulate(hr, scale, psf, nframes, noise, 1, rotation, stretch)
                         if quality is not None:
                             frames = [cv2.imencode(".jpg", f.astype(np.uint8),
                                                    [cv2.IMWRITE_JPEG_QUALITY, quality])[1].ravel()
@@ -260,7 +274,7 @@ def main():
                         if quality is not None:
                             # the frames' true error: against the same frames without
                             # noise or compression (same motion: same seed)
-                            clean, _ = simulate(hr, scale, psf, nframes, 0.0, 1, rotation)
+                            clean, _ = simulate(hr, scale, psf, nframes, 0.0, 1, rotation, stretch)
                             frame_error = math.sqrt(np.mean([np.mean((a - b) ** 2)
                                                              for a, b in zip(decoded, clean)]))
                         truth = hr
@@ -293,11 +307,11 @@ def main():
                                 e = registration_error(j, matrices, decoded[0].shape)
                                 reg_errors.setdefault(psf[0] + " " + str(psf[1]), []).append(e)
                                 note += f" [registration error {e:.3f} px]"
-                                c = j.get("motion_comparison")
-                                if c:
-                                    v = ("translations kept" if c["kept_translation"]
-                                         else "model kept" if c["misfit"] is not None
-                                         else "translations ruled out by the residuals")
+                                for c in j.get("motion_comparisons", []):
+                                    m = {"similarity": "similarities"}.get(c["model"], c["model"] + "s")
+                                    v = (f"{m} kept" if c["kept_simpler"]
+                                         else f"model kept over {m}" if c["misfit"] is not None
+                                         else f"{m} ruled out by the residuals")
                                     ratio = c["residual_ratio"]
                                     if ratio is None:  # one of the two registrations failed
                                         note += f" [{v}, no residual ratio]"

@@ -31,13 +31,15 @@
 //! not fit are down-weighted or dropped (`srrecon::FrameWeighting`; JSON
 //! `outlier_fraction`, `weight`, `dropped`, `reason`). On bursts sharp enough to
 //! alias (the PSF at most 0.3 LR pixels), a registration with a model richer than
-//! translation is weighed against a translation-only one, and the transforms whose
+//! translation is weighed against a translation-only one and, if that loses and the
+//! model is richer than a similarity, against a similarity one; the transforms whose
 //! reconstruction predicts the frames better are kept (aliasing biases the richer
-//! model's extra terms; JSON `motion_comparison`: the ratio of the two registrations'
-//! residuals (null when translations lost half the frames the model registered or more),
-//! both misfits in grey levels and each reconstruction's solver iterations
-//! (null when the residual ratio alone ruled translations out) and
-//! `kept_translation`; `--keep-model` skips it); then the registered transforms are
+//! model's extra terms; JSON `motion_comparisons`, one object per comparison made:
+//! the simpler `model`, the ratio of the two registrations' residuals (null when the
+//! simpler one lost half the frames the model registered or more), both misfits in
+//! grey levels and each reconstruction's solver iterations (null when the residual
+//! ratio alone ruled the simpler model out) and `kept_simpler`; `--keep-model` skips
+//! it); then the registered transforms are
 //! refined against the reconstruction — each frame re-registered to the frame the model
 //! predicts from the HR estimate, up to twice — unless `--no-refine` is given
 //! (`srrecon::refine`; JSON `refinement`: accepted, motion in LR pixels, residuals);
@@ -349,7 +351,7 @@ pub fn run(args: &SuperresArgs) -> CliResult<()> {
     cfg.reconstruction.blur_field = args.blur_field.then(BlurFieldConfig::default);
     cfg.reconstruction.illumination = (!args.no_illumination).then(IlluminationConfig::default);
     cfg.refine_registration = (!args.no_refine).then(|| RefineConfig {
-        compare_translation: !args.keep_model,
+        compare_simpler_models: !args.keep_model,
         ..RefineConfig::default()
     });
     cfg.reconstruction.solver = match args.solver {
@@ -494,14 +496,15 @@ pub fn run(args: &SuperresArgs) -> CliResult<()> {
                 SolverChoice::L1 => "l1",
             },
             "psf": psf,
-            "motion_comparison": luma.motion_comparison.map(|c| serde_json::json!({
+            "motion_comparisons": luma.motion_comparisons.iter().map(|c| serde_json::json!({
+                "model": c.model.name(),
                 "residual_ratio": c.residual_ratio,
                 "misfit": c.misfits.map(|m| m.misfit),
-                "translation_misfit": c.misfits.map(|m| m.translation_misfit),
+                "simpler_misfit": c.misfits.map(|m| m.simpler_misfit),
                 "iterations": c.misfits.map(|m| m.iterations),
-                "translation_iterations": c.misfits.map(|m| m.translation_iterations),
-                "kept_translation": c.kept_translation,
-            })),
+                "simpler_iterations": c.misfits.map(|m| m.simpler_iterations),
+                "kept_simpler": c.kept_simpler,
+            })).collect::<Vec<_>>(),
             "regularization": map,
             "jpeg": jpeg.map(|(table, frames)| serde_json::json!({
                 "frames": frames,

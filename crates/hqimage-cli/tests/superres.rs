@@ -342,21 +342,25 @@ fn superres_weighs_the_model_against_translations_on_aliased_bursts() {
         serde_json::from_slice(&o.stdout).expect("one JSON object")
     };
     let v = run(&[]);
-    let c = &v["motion_comparison"];
+    let c = &v["motion_comparisons"][0];
+    assert_eq!(c["model"], "translation", "{c}");
     // shifts only: the registrations' residuals do not rule translations out
     assert!(c["residual_ratio"].as_f64().unwrap() < 1.5, "{c}");
     let (given, shift) = (
         c["misfit"].as_f64().unwrap(),
-        c["translation_misfit"].as_f64().unwrap(),
+        c["simpler_misfit"].as_f64().unwrap(),
     );
     assert!(given.is_finite() && shift.is_finite(), "{c}");
-    assert_eq!(c["kept_translation"].as_bool().unwrap(), shift < given, "{c}");
+    assert_eq!(c["kept_simpler"].as_bool().unwrap(), shift < given, "{c}");
     // the translations' solve had the registration's budget at most
     let iterations = |key: &str| c[key].as_u64().unwrap();
     assert!(
-        iterations("translation_iterations") <= iterations("iterations"),
+        iterations("simpler_iterations") <= iterations("iterations"),
         "{c}"
     );
+    // a similarity is weighed only when translations lost
+    let made = v["motion_comparisons"].as_array().unwrap().len();
+    assert_eq!(made, if shift < given { 1 } else { 2 }, "{v}");
     // the kept frames' transforms are translations exactly when translations won
     let linear_is_identity = v["frames"].as_array().unwrap().iter().all(|f| {
         let m = &f["matrix"];
@@ -371,7 +375,7 @@ fn superres_weighs_the_model_against_translations_on_aliased_bursts() {
         &["--no-refine"],
         &["--model", "translation"],
     ] {
-        assert!(run(off)["motion_comparison"].is_null(), "{off:?}");
+        assert_eq!(run(off)["motion_comparisons"], serde_json::json!([]), "{off:?}");
     }
 }
 

@@ -71,9 +71,10 @@
 //!   frame's aliases, then the reconstruction repeated ([`PipelineConfig::refine_registration`],
 //!   the CLI's default on bursts whose PSF is at most 0.3 LR pixels; photographs
 //!   registered by the CLI: 0.738x -> 0.724x bicubic, 0.668x with the true transforms),
-//!   after a check of a richer registration model against translations, which
-//!   aliasing biases less ([`refine::prediction_misfit`]; the same photographs 0.724x
-//!   -> 0.686x).
+//!   after a check of a richer registration model against translations and then
+//!   similarities, which aliasing biases less ([`refine::prediction_misfit`]; the same
+//!   photographs 0.724x -> 0.686x; with frames rotated by up to 20°, 0.716x -> 0.706x
+//!   from the similarities).
 //! - [`baseline::bicubic`]: the bicubic baseline of every SR table.
 //!
 //! Work is parallel over frames and rows (rayon); memory is `O(frames x LR + HR)`.
@@ -142,7 +143,8 @@ mod window;
 
 pub use error::{Error, Result};
 pub use pipeline::{
-    FrameDiagnostics, Misfits, MotionComparison, Pipeline, PipelineConfig, PipelineOutput, Registrar,
+    FrameDiagnostics, MODEL_CANDIDATES, Misfits, MotionComparison, Pipeline, PipelineConfig, PipelineOutput,
+    Registrar,
 };
 pub use reconstruct::{
     FrameInputs, FrameReport, FrameWeighting, Reconstruction, ReconstructionConfig, Solver, reconstruct,

@@ -46,10 +46,12 @@ pub trait Registrar: Sync {
         self.register(reference, moving).map(|r| (r, None))
     }
 
-    /// The same registration restricted to translations, when this one fits a
-    /// richer model: the candidate [`RefineConfig::compare_translation`] weighs
-    /// against it on aliased bursts. Default `None` (no comparison).
-    fn translation_only(&self) -> Option<Box<dyn Registrar>> {
+    /// The same registration restricted to the simpler `model`, when this one fits a
+    /// richer model: the candidates [`RefineConfig::compare_simpler_models`] weighs
+    /// against it on aliased bursts ([`MODEL_CANDIDATES`]). Default `None` (no
+    /// comparison).
+    fn restricted(&self, model: Model) -> Option<Box<dyn Registrar>> {
+        let _ = model;
         None
     }
 }
@@ -61,16 +63,23 @@ pub trait Registrar: Sync {
 /// other, so small-motion bursts are registered unambiguously.
 pub const PERIODIC_MAX_MOTION: f64 = 0.25;
 
+/// The simpler motion models [`RefineConfig::compare_simpler_models`] weighs a
+/// richer registration against, in order. Translations first: a shift-only burst
+/// ends the comparison there. Then similarities: a hand-held burst turns, and on
+/// aliased frames an affine fit's stretch and shear are biased where a rotation and
+/// scale are not.
+pub const MODEL_CANDIDATES: [Model; 2] = [Model::Translation, Model::Similarity];
+
 impl Registrar for register::Config {
-    fn translation_only(&self) -> Option<Box<dyn Registrar>> {
-        (self.model != Model::Translation && self.method.supports(Model::Translation)).then(|| {
+    fn restricted(&self, model: Model) -> Option<Box<dyn Registrar>> {
+        (model < self.model && self.method.supports(model)).then(|| {
             let mut t = self.clone();
-            t.model = Model::Translation;
-            // a start of a richer model is no translation: keep its shift (projecting
-            // onto translations cannot fail)
+            t.model = model;
+            // a start of a richer model is no such motion: keep its nearest (projecting
+            // onto a simpler model fails only on a degenerate start)
             t.initial = t
                 .initial
-                .and_then(|h| register::motion::project_to_model(&h, Model::Translation).ok());
+                .and_then(|h| register::motion::project_to_model(&h, model).ok());
             Box::new(t) as Box<dyn Registrar>
         })
     }
@@ -227,26 +236,31 @@ pub struct PipelineOutput {
     pub reconstruction: Reconstruction,
     /// The blind PSF estimate, when [`PipelineConfig::blind_psf`] is set.
     pub psf_estimate: Option<BlurEstimate>,
-    /// The comparison of the registration with a translation-only one
-    /// ([`RefineConfig::compare_translation`]), when the pipeline made it.
-    pub motion_comparison: Option<MotionComparison>,
+    /// The comparisons of the registration with simpler models' in the order made
+    /// ([`RefineConfig::compare_simpler_models`], [`MODEL_CANDIDATES`]): empty when the
+    /// pipeline made none; after one that kept the simpler model, no other is made.
+    pub motion_comparisons: Vec<MotionComparison>,
 }
 
-/// How the registration's transforms and translation-only ones explained an aliased
-/// burst ([`RefineConfig::compare_translation`]).
+/// How the registration's transforms and those of a simpler model explained an
+/// aliased burst ([`RefineConfig::compare_simpler_models`]). The registration's are
+/// the set kept so far: the model as asked, unless an earlier comparison kept a
+/// simpler one (which ends the comparisons).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct MotionComparison {
-    /// Median over the frames both registrations kept of the translation-only
-    /// registration's residual over the registration's own
-    /// ([`register::Registration::residual`]), each frame the registration kept and
-    /// the translations lost (failed or dropped) counted as infinity; NaN when there
-    /// is no frame of either kind.
+    /// The simpler model weighed.
+    pub model: Model,
+    /// Median over the frames both registrations kept of the simpler registration's
+    /// residual over the registration's own ([`register::Registration::residual`]),
+    /// each frame the registration kept and the simpler one lost (failed or dropped)
+    /// counted as infinity; NaN when there is no frame of either kind.
     pub residual_ratio: f64,
     /// The reconstructions' verdict; `None` when `residual_ratio` exceeded
-    /// [`RefineConfig::max_residual_ratio`], which rules translations out without one.
+    /// [`RefineConfig::max_residual_ratio`], which rules the simpler model out without
+    /// one.
     pub misfits: Option<Misfits>,
-    /// Whether the translations were kept (the lower misfit).
-    pub kept_translation: bool,
+    /// Whether the simpler model's transforms were kept (the lower misfit).
+    pub kept_simpler: bool,
 }
 
 /// How well each set of transforms' reconstruction predicts the frames
@@ -256,13 +270,13 @@ pub struct Misfits {
     /// RMS over the frames of [`prediction_misfit`] (grey levels) with the
     /// registration's transforms and their reconstruction.
     pub misfit: f64,
-    /// The same with translation-only transforms and their reconstruction.
-    pub translation_misfit: f64,
+    /// The same with the simpler model's transforms and their reconstruction.
+    pub simpler_misfit: f64,
     /// Solver iterations of the registration's reconstruction.
     pub iterations: usize,
-    /// Solver iterations of the translations' reconstruction (at most
+    /// Solver iterations of the simpler set's reconstruction (at most
     /// [`RefineConfig::comparison_budget`] times `iterations`, for the MAP solver).
-    pub translation_iterations: usize,
+    pub simpler_iterations: usize,
 }
 
 /// Multi-frame super-resolution from a burst.
@@ -351,7 +365,7 @@ impl Pipeline {
             frames: diag,
             reconstruction: rec,
             psf_estimate,
-            motion_comparison: None,
+            motion_comparisons: Vec::new(),
         })
     }
 
@@ -380,15 +394,23 @@ impl Pipeline {
             Some(r) if r.applies_to(&rc.operator.psf, rc.operator.scale)? => Some(r),
             _ => None,
         };
-        let mut motion_comparison = None;
+        let mut motion_comparisons = Vec::new();
         if let Some(refine) = refine {
-            if refine.compare_translation
-                && let Some(simple) = registrar.translation_only()
-            {
-                let comparison;
-                (burst, rec, comparison) =
-                    self.weigh_translations(frames, burst, rec, simple.as_ref(), &rc, refine)?;
-                motion_comparison = Some(comparison);
+            if refine.compare_simpler_models {
+                for model in MODEL_CANDIDATES {
+                    let Some(simpler) = registrar.restricted(model) else {
+                        continue;
+                    };
+                    let comparison;
+                    (burst, rec, comparison) =
+                        self.weigh_simpler(frames, burst, rec, model, simpler.as_ref(), &rc, refine)?;
+                    let kept = comparison.kept_simpler;
+                    motion_comparisons.push(comparison);
+                    // the simplest model that explains the burst ends it
+                    if kept {
+                        break;
+                    }
+                }
             }
             for _ in 0..refine.rounds {
                 let on: Vec<bool> = rec
@@ -453,38 +475,42 @@ impl Pipeline {
             frames: diag,
             reconstruction: rec,
             psf_estimate,
-            motion_comparison,
+            motion_comparisons,
         })
     }
 
-    /// [`RefineConfig::compare_translation`]: registers the burst again with
-    /// `translations`; unless their residuals rule them out
-    /// ([`RefineConfig::max_residual_ratio`]), judges both sets of transforms by one
-    /// solve each (the translations' within [`RefineConfig::comparison_budget`]), and
-    /// returns the set kept with its full reconstruction (`rec` when the given set is
-    /// kept).
-    fn weigh_translations(
+    /// [`RefineConfig::compare_simpler_models`]: registers the burst again with
+    /// `simpler` (the registration restricted to `model`); unless its residuals rule it
+    /// out ([`RefineConfig::max_residual_ratio`]), judges both sets of transforms by
+    /// one solve each (the simpler set's within [`RefineConfig::comparison_budget`]),
+    /// and returns the set kept with its full reconstruction (`rec` when the given set
+    /// is kept).
+    #[allow(clippy::too_many_arguments)]
+    fn weigh_simpler(
         &self,
         frames: &[Image],
         burst: RegisteredBurst,
         rec: Reconstruction,
-        translations: &dyn Registrar,
+        model: Model,
+        simpler: &dyn Registrar,
         rc: &ReconstructionConfig,
         refine: &RefineConfig,
     ) -> Result<(RegisteredBurst, Reconstruction, MotionComparison)> {
         let reference = self.config.reference;
-        let alt = self.register_burst(frames, translations);
+        let alt = self.register_burst(frames, simpler);
         // the frames both registrations kept, each against its own reconstruction
         let both: Vec<bool> = (0..frames.len())
             .map(|k| k != reference && burst.prior[k].0 > 0.0 && alt.prior[k].0 > 0.0)
             .collect();
         let residual_ratio = median_residual_ratio(&alt, &burst, &both);
-        // the local shifts themselves say the motion is no shift (NaN: no evidence)
+        // the local shifts themselves say the motion is no such motion (NaN: no
+        // evidence)
         if residual_ratio > refine.max_residual_ratio {
             let comparison = MotionComparison {
+                model,
                 residual_ratio,
                 misfits: None,
-                kept_translation: false,
+                kept_simpler: false,
             };
             return Ok((burst, rec, comparison));
         }
@@ -520,7 +546,7 @@ impl Pipeline {
         let misfit = |b: &RegisteredBurst, r: &Reconstruction| {
             burst_misfit(frames, &b.transforms, reference, &both, r, rc, refine.margin)
         };
-        // the registration's own frames are all in `both` when the translations lost
+        // the registration's own frames are all in `both` when the simpler set lost
         // none of them
         let same_frames = (0..frames.len()).all(|k| k == reference || both[k] || burst.prior[k].0 <= 0.0);
         // a reconstruction that needed a single solve on the same frames is the quick
@@ -531,7 +557,7 @@ impl Pipeline {
             let r = solve(&burst, &quick)?;
             (misfit(&burst, &r)?, r.solve.iterations)
         };
-        // translations get the work the registration's own set needed: a wrong set
+        // the simpler set gets the work the registration's own set needed: a wrong set
         // converges slowly, and its misfit is far above by then
         let budget = ReconstructionConfig {
             solver: quick
@@ -540,18 +566,19 @@ impl Pipeline {
             ..quick
         };
         let alt_rec = solve(&alt, &budget)?;
-        let translation = misfit(&alt, &alt_rec)?;
+        let simpler_misfit = misfit(&alt, &alt_rec)?;
         let comparison = MotionComparison {
+            model,
             residual_ratio,
             misfits: Some(Misfits {
                 misfit: given,
-                translation_misfit: translation,
+                simpler_misfit,
                 iterations,
-                translation_iterations: alt_rec.solve.iterations,
+                simpler_iterations: alt_rec.solve.iterations,
             }),
-            kept_translation: translation < given,
+            kept_simpler: simpler_misfit < given,
         };
-        if comparison.kept_translation {
+        if comparison.kept_simpler {
             // the full reconstruction of these transforms, from their quick one
             let inputs = FrameInputs {
                 prior: Some(&alt.prior),

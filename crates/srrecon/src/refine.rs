@@ -60,8 +60,8 @@
 //! lattice tower against the sky at x3), where a translation averages the bias out. The
 //! refinement cannot undo that: it is held to [`RefineConfig::max_motion`], and its
 //! reconstruction has partly absorbed the error. So with
-//! [`RefineConfig::compare_translation`], before refining, [`crate::Pipeline`] also
-//! registers the burst with translations only ([`crate::Registrar::translation_only`]),
+//! [`RefineConfig::compare_simpler_models`], before refining, [`crate::Pipeline`] also
+//! registers the burst with translations only ([`crate::Registrar::restricted`]),
 //! reconstructs with each set (one solve, without the outlier passes, which a wrong set
 //! would make long) and keeps whichever its reconstruction predicts the frames better
 //! with ([`prediction_misfit`], RMS over the frames both registrations kept): the true
@@ -75,15 +75,32 @@
 //! frame also rotated by up to 1° (`--rotation 1`), where the affine model is right,
 //! every burst keeps its result (0.715 either way; true transforms 0.674).
 //!
-//! The comparison costs a translation registration and, on aliased bursts only, up to
-//! two solves. Two things keep that down without changing a verdict. The
+//! When translations lose and the model is richer than a similarity, the burst is
+//! weighed against similarities the same way ([`crate::MODEL_CANDIDATES`]): a
+//! hand-held burst turns, and aliasing biases a rotation and an isotropic scale less
+//! than an affine fit's stretch and shear (two terms fewer to absorb the moiré).
+//! Measured with the photographs' frames rotated by up to 20° (`--rotation 20`):
+//! geometric mean 0.716 -> 0.706, 14 bursts more than 1 % better (x2 `tower`
+//! unblurred 0.620 -> 0.393, x3 `phone_b` unblurred 0.487 -> 0.402), 1 more than 1 %
+//! worse (1.2 %); similarities kept on 58 bursts, the affine model on 13; mean
+//! registration error of the unblurred bursts 0.058 -> 0.054 LR px (σ 0.5: 0.036 ->
+//! 0.027). With a real stretch as well (`--rotation 5 --stretch 0.02`: each frame
+//! also stretched by up to 2 % along a random axis and shrunk as much across, an
+//! affine motion) the affine model is kept: the residuals rule similarities out on 37
+//! bursts, the reconstructions on 31, similarities won on 2 (both better by more than
+//! 1 %, none worse; 0.718 -> 0.717). Shifts only: every burst within 1 % (0.686
+//! either way).
+//!
+//! Each comparison costs a registration with the simpler model and, on aliased bursts
+//! only, up to two solves. Two things keep that down without changing a verdict. The
 //! registrations' own residuals ([`register::Registration::residual`]) show a real
-//! rotation already: when the translations' is more than
+//! rotation (or stretch) already: when the simpler model's is more than
 //! [`RefineConfig::max_residual_ratio`] (1.5) times the richer model's (median over
-//! the frames), the local shifts are no shift and nothing is reconstructed. A frame
-//! the richer model registers and translations do not (failed or dropped) counts as
-//! an infinite ratio, and the two sets are solved and judged on the frames both kept
-//! only: over fewer frames a reconstruction fits them more closely. Before, a burst
+//! the frames), the local shifts are not of that model and nothing is reconstructed.
+//! A frame the richer model registers and the simpler one does not (failed or
+//! dropped) counts as an infinite ratio, and the two sets are solved and judged on
+//! the frames both kept only: over fewer frames a reconstruction fits them more
+//! closely. Before, a burst
 //! rotated by up to 20° (x3 `phone_a`, σ 0.5, in `psf_photos.py --register
 //! --rotation 20 --policies auto`), whose translation-only registration failed on 8
 //! of its 9 frames, kept the translations on the one frame left, and its
@@ -102,9 +119,15 @@
 //! bench (`cargo bench -p srrecon --
 //! pipeline_phase_registration_recommended_blind_psf_refined`: blurred bursts with
 //! affine motion, rotations of up to 2°, refinement forced on; medians on 2 cores)
-//! takes 0.68 s for 8 frames of 128 x 96 and 9.8 s for 8 of 512 x 512 (with the
-//! refinement's warm starts), against 1.73 and 27.3 s with the full comparison and cold
-//! starts (commit 9541ef0) and 0.58 and 8.1 s before there was a comparison.
+//! took 0.68 s for 8 frames of 128 x 96 and 9.8 s for 8 of 512 x 512 (with the
+//! refinement's warm starts, commit b35d741), against 1.73 and 27.3 s with the full
+//! comparison and cold starts (commit 9541ef0) and 0.58 and 8.1 s before there was a
+//! comparison. By commit 2799fc5 it took 1.06 and 11.6 s (part of that is the
+//! registration's second opinions, whose threshold rose from correlation 0.8 to 0.9:
+//! the unrefined `pipeline_phase_registration` bench at 128 x 96 takes 260 ms at 0.9
+//! and 210 ms at 0.8), and the similarity comparison (this burst's affine motion has a
+//! stretch and shear, so similarities are registered and then ruled out) makes it
+//! 1.23 and 14.4 s.
 
 use imaging::Image;
 use imaging::geometry::{Model, Transform};
@@ -158,21 +181,22 @@ pub struct RefineConfig {
     /// LR pixels, is refused (the start came from a registration that converged, so a
     /// large change means the fit went astray). Default 0.5.
     pub max_motion: f64,
-    /// Before refining, [`crate::Pipeline::run`] also registers the burst with
-    /// translations only (when the registration's model is richer) and keeps the
+    /// Before refining, [`crate::Pipeline::run`] also registers the burst with the
+    /// simpler models of [`crate::MODEL_CANDIDATES`] (translations, then
+    /// similarities; each when the registration's model is richer) and keeps the
     /// transforms whose reconstruction predicts the frames better
     /// ([`prediction_misfit`]; module docs, "Which motion model"). Default true.
-    pub compare_translation: bool,
-    /// In that comparison the translations' MAP solve runs at most this many times the
+    pub compare_simpler_models: bool,
+    /// In that comparison the simpler model's MAP solve runs at most this many times the
     /// iterations the registration's own solve needed (> 0). A wrong set converges
     /// slowly and is already far behind by then; the right one needs about as many as
     /// the registration's (module docs, "Which motion model"). Infinity: no cap.
     /// Default 1.
     pub comparison_budget: f64,
-    /// Translations whose registration residual is more than this multiple of the
-    /// registration's own (median over the frames) are ruled out without
+    /// A simpler model whose registration residual is more than this multiple of the
+    /// registration's own (median over the frames) is ruled out without
     /// reconstructing (>= 1; infinity: always reconstruct): the local motion itself is
-    /// then no shift. Aliasing raised the ratio to at most 1.16 on the photographs
+    /// then not of that model. Aliasing raised the ratio to at most 1.16 on the photographs
     /// where translations won (module docs, "Which motion model"; measured with the
     /// local-phase registration, the CLI's default). Default 1.5.
     pub max_residual_ratio: f64,
@@ -188,7 +212,7 @@ impl Default for RefineConfig {
             margin: 2,
             huber: 1.345,
             max_motion: 0.5,
-            compare_translation: true,
+            compare_simpler_models: true,
             comparison_budget: 1.0,
             max_residual_ratio: 1.5,
         }

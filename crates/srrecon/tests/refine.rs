@@ -278,10 +278,12 @@ fn any_frame_can_be_the_reference_and_frames_may_differ_in_size() {
 }
 
 /// Answers each frame of a known burst with a fixed transform (found by the frame's
-/// pixel buffer), and offers fixed translations as its translation-only variant.
+/// pixel buffer), and offers fixed translations as its translation-only variant and
+/// fixed similarities as its similarity variant.
 struct Scripted {
     frames: Vec<(usize, Transform)>,
     translations: Option<Vec<(usize, Transform)>>,
+    similarities: Option<Vec<(usize, Transform)>>,
     /// The residual every registration reports.
     residual: f64,
     /// The residual the translation-only registrations report.
@@ -300,9 +302,22 @@ impl Scripted {
         Scripted {
             frames: keyed(given),
             translations: translations.map(keyed),
+            similarities: None,
             residual: 1.0,
             translation_residual: 1.0,
         }
+    }
+
+    /// Offers `similarities` (one per frame, as `given`) as the similarity variant.
+    fn with_similarities(mut self, similarities: &[Transform]) -> Self {
+        self.similarities = Some(
+            self.frames
+                .iter()
+                .map(|f| f.0)
+                .zip(similarities.iter().copied())
+                .collect(),
+        );
+        self
     }
 }
 
@@ -327,13 +342,19 @@ impl srrecon::Registrar for Scripted {
         })
     }
 
-    fn translation_only(&self) -> Option<Box<dyn srrecon::Registrar>> {
-        self.translations.as_ref().map(|t| {
+    fn restricted(&self, model: Model) -> Option<Box<dyn srrecon::Registrar>> {
+        let (set, residual) = match model {
+            Model::Translation => (self.translations.as_ref(), self.translation_residual),
+            Model::Similarity => (self.similarities.as_ref(), self.residual),
+            _ => (None, self.residual),
+        };
+        set.map(|t| {
             Box::new(Scripted {
                 frames: t.clone(),
                 translations: None,
-                residual: self.translation_residual,
-                translation_residual: self.translation_residual,
+                similarities: None,
+                residual,
+                translation_residual: residual,
             }) as Box<dyn srrecon::Registrar>
         })
     }
@@ -350,22 +371,29 @@ fn at_x2(sigma: f64) -> ReconstructionConfig {
 /// A sharp burst at x2 moved by translations only, or by rotations of up to
 /// `rotation_deg` as well.
 fn moved_burst(rotation_deg: f64, seed: u64) -> (Vec<Image>, Vec<Transform>) {
+    let ranges = TransformRanges {
+        model: if rotation_deg > 0.0 {
+            Model::Similarity
+        } else {
+            Model::Translation
+        },
+        max_rotation_deg: rotation_deg,
+        scale: (1.0, 1.0),
+        ..Default::default()
+    };
+    burst_under(ranges, seed)
+}
+
+/// A sharp burst at x2 (6 frames of 80 x 80, noise σ 1) under motion drawn from
+/// `ranges`.
+fn burst_under(ranges: TransformRanges, seed: u64) -> (Vec<Image>, Vec<Transform>) {
     let hr = render(Scene::Buildings, (160, 160), seed).unwrap();
     let model = ForwardModel {
         frames: 6,
         scale: 2.0,
         psf: Psf::None,
         noise_sigma: 1.0,
-        transforms: TransformRanges {
-            model: if rotation_deg > 0.0 {
-                Model::Similarity
-            } else {
-                Model::Translation
-            },
-            max_rotation_deg: rotation_deg,
-            scale: (1.0, 1.0),
-            ..Default::default()
-        },
+        transforms: ranges,
         seed,
         ..Default::default()
     };
@@ -382,22 +410,41 @@ fn compare(frames: &[Image], given: &[Transform], translations: &[Transform]) ->
     )
 }
 
-/// The comparison the pipeline made on `frames` registered by `registrar`, with the
-/// refinement's parameters given.
+/// The first comparison the pipeline made (with translations) on `frames`
+/// registered by `registrar`, with the refinement's parameters given.
 fn compare_with(
     frames: &[Image],
     registrar: &dyn srrecon::Registrar,
     refine: RefineConfig,
 ) -> srrecon::MotionComparison {
-    let reconstruction = at_x2(0.3);
+    comparisons(frames, registrar, refine)
+        .first()
+        .copied()
+        .expect("an aliased burst with a richer model is compared")
+}
+
+/// The output of the pipeline on `frames` registered by `registrar`, at x2 with a
+/// PSF sharp enough to alias (so the models are compared).
+fn run_aliased(
+    frames: &[Image],
+    registrar: &dyn srrecon::Registrar,
+    refine: RefineConfig,
+) -> srrecon::PipelineOutput {
     let pipeline = Pipeline::new(PipelineConfig {
-        reconstruction,
+        reconstruction: at_x2(0.3),
         refine_registration: Some(refine),
         ..Default::default()
     });
-    let out = pipeline.run_with_registrar(frames, registrar).unwrap();
-    out.motion_comparison
-        .expect("an aliased burst with a richer model is compared")
+    pipeline.run_with_registrar(frames, registrar).unwrap()
+}
+
+/// Every comparison the pipeline made, in order.
+fn comparisons(
+    frames: &[Image],
+    registrar: &dyn srrecon::Registrar,
+    refine: RefineConfig,
+) -> Vec<srrecon::MotionComparison> {
+    run_aliased(frames, registrar, refine).motion_comparisons
 }
 
 /// Translation-only versions of `truth` (each frame's shift at the frame centre).
@@ -412,28 +459,30 @@ fn shifts_at_centre(truth: &[Transform], dim: (usize, usize)) -> Vec<Transform> 
         .collect()
 }
 
-#[test]
-fn a_biased_richer_model_gives_way_to_translations() {
-    // what aliasing does to an affine registration of a sharp burst: a fitted
-    // stretch (here 1.5 %, about 0.6 LR px at the frame's edges) that is not there
-    let (frames, truth) = moved_burst(0.0, 21);
-    let dim = frames[0].dim();
+/// What aliasing does to an affine registration of a sharp burst: `truth` as affine
+/// transforms with a fitted stretch (1.5 %, about 0.6 LR px at the edges of 80 x 80
+/// frames) that is not there, on every frame but the reference.
+fn falsely_stretched(truth: &[Transform]) -> Vec<Transform> {
     let stretch = Transform::affine(1.015, 0.0, 0.0, 1.0, 0.0, 0.0).about_point(40.0, 40.0);
-    let biased: Vec<Transform> = truth
+    truth
         .iter()
         .enumerate()
         .map(|(k, t)| {
-            if k == 0 {
-                *t
-            } else {
-                stretch.compose(t).generalised_to(Model::Affine)
-            }
+            let t = if k == 0 { *t } else { stretch.compose(t) };
+            t.generalised_to(Model::Affine)
         })
-        .collect();
+        .collect()
+}
+
+#[test]
+fn a_biased_richer_model_gives_way_to_translations() {
+    let (frames, truth) = moved_burst(0.0, 21);
+    let dim = frames[0].dim();
+    let biased = falsely_stretched(&truth);
     let c = compare(&frames, &biased, &shifts_at_centre(&truth, dim));
-    assert!(c.kept_translation, "{c:?}");
+    assert!(c.kept_simpler, "{c:?}");
     let m = c.misfits.expect("equal residuals rule nothing out");
-    assert!(m.translation_misfit < 0.95 * m.misfit, "{c:?}");
+    assert!(m.simpler_misfit < 0.95 * m.misfit, "{c:?}");
 }
 
 #[test]
@@ -444,11 +493,11 @@ fn real_rotation_keeps_the_richer_model() {
     let dim = frames[0].dim();
     let exact: Vec<Transform> = truth.iter().map(|t| t.generalised_to(Model::Affine)).collect();
     let c = compare(&frames, &exact, &shifts_at_centre(&truth, dim));
-    assert!(!c.kept_translation, "{c:?}");
+    assert!(!c.kept_simpler, "{c:?}");
     let m = c.misfits.expect("equal residuals rule nothing out");
-    assert!(m.misfit < 0.9 * m.translation_misfit, "{c:?}");
+    assert!(m.misfit < 0.9 * m.simpler_misfit, "{c:?}");
     // the wrong set got no more work than the right one needed
-    assert!(m.translation_iterations <= m.iterations, "{c:?}");
+    assert!(m.simpler_iterations <= m.iterations, "{c:?}");
 }
 
 #[test]
@@ -463,18 +512,15 @@ fn the_translation_candidate_is_solved_within_its_budget() {
             ..RefineConfig::default()
         };
         let c = compare_with(&frames, &registrar, refine);
-        assert!(!c.kept_translation, "the wrong set loses either way: {c:?}");
+        assert!(!c.kept_simpler, "the wrong set loses either way: {c:?}");
         c.misfits.expect("equal residuals rule nothing out")
     };
     let (free, half) = (with_budget(f64::INFINITY), with_budget(0.5));
     // the registration's own solve is the same; the translations' is cut to half of it
     assert_eq!(free.iterations, half.iterations);
+    assert!(half.simpler_iterations <= half.iterations.div_ceil(2), "{half:?}");
     assert!(
-        half.translation_iterations <= half.iterations.div_ceil(2),
-        "{half:?}"
-    );
-    assert!(
-        half.translation_iterations < free.translation_iterations,
+        half.simpler_iterations < free.simpler_iterations,
         "{free:?} {half:?}"
     );
 }
@@ -488,14 +534,14 @@ fn translations_the_local_shifts_rule_out_are_not_reconstructed() {
     registrar.translation_residual = 3.0;
     let c = compare_with(&frames, &registrar, RefineConfig::default());
     assert_eq!(c.residual_ratio, 3.0);
-    assert!(c.misfits.is_none() && !c.kept_translation, "{c:?}");
+    assert!(c.misfits.is_none() && !c.kept_simpler, "{c:?}");
     // with the screen off the reconstructions decide, the same way
     let always = RefineConfig {
         max_residual_ratio: f64::INFINITY,
         ..RefineConfig::default()
     };
     let c = compare_with(&frames, &registrar, always);
-    assert!(c.misfits.is_some() && !c.kept_translation, "{c:?}");
+    assert!(c.misfits.is_some() && !c.kept_simpler, "{c:?}");
     // the phase registration's own residuals tell a rotated burst from a shifted one
     let registration = register::Config::new(register::Method::Phase, Model::Affine);
     for (rotation, rules_out) in [(1.5, true), (0.0, false)] {
@@ -521,7 +567,7 @@ fn translations_that_lose_frames_are_judged_on_the_frames_they_kept() {
     registrar.translations.as_mut().unwrap().truncate(2);
     let c = compare_with(&frames, &registrar, RefineConfig::default());
     assert_eq!(c.residual_ratio, f64::INFINITY, "{c:?}");
-    assert!(c.misfits.is_none() && !c.kept_translation, "{c:?}");
+    assert!(c.misfits.is_none() && !c.kept_simpler, "{c:?}");
     // one frame lost of five: the median stays finite, and both sets are solved on
     // the four frames both kept; the real rotation still keeps the richer model
     let mut registrar = Scripted::new(&frames, &exact, Some(&shifts));
@@ -529,10 +575,7 @@ fn translations_that_lose_frames_are_judged_on_the_frames_they_kept() {
     let c = compare_with(&frames, &registrar, RefineConfig::default());
     assert_eq!(c.residual_ratio, 1.0, "{c:?}");
     let m = c.misfits.expect("equal residuals rule nothing out");
-    assert!(
-        !c.kept_translation && m.misfit < 0.9 * m.translation_misfit,
-        "{c:?}"
-    );
+    assert!(!c.kept_simpler && m.misfit < 0.9 * m.simpler_misfit, "{c:?}");
 }
 
 #[test]
@@ -568,18 +611,77 @@ fn no_comparison_without_a_richer_model_or_when_switched_off() {
         })
         .run_with_registrar(&frames, &Scripted::new(&frames, &truth, translations))
         .unwrap()
-        .motion_comparison
+        .motion_comparisons
     };
-    assert!(run(RefineConfig::default(), None).is_none());
+    assert!(run(RefineConfig::default(), None).is_empty());
     let off = RefineConfig {
-        compare_translation: false,
+        compare_simpler_models: false,
         ..RefineConfig::default()
     };
-    assert!(run(off, Some(&truth)).is_none());
-    // register::Config offers the translation-only variant for richer models only
+    assert!(run(off, Some(&truth)).is_empty());
+    // register::Config offers the simpler variants of richer models only
     use srrecon::Registrar;
-    let affine = register::Config::new(register::Method::Phase, Model::Affine);
-    assert!(affine.translation_only().is_some());
-    let shift = register::Config::new(register::Method::Phase, Model::Translation);
-    assert!(shift.translation_only().is_none());
+    let offers = |model| {
+        let cfg = register::Config::new(register::Method::Phase, model);
+        srrecon::MODEL_CANDIDATES.map(|m| cfg.restricted(m).is_some())
+    };
+    assert_eq!(offers(Model::Projective), [true, true]);
+    assert_eq!(offers(Model::Affine), [true, true]);
+    assert_eq!(offers(Model::Similarity), [true, false]);
+    assert_eq!(offers(Model::Translation), [false, false]);
+}
+
+/// A sharp burst at x2 under affine motion: rotations of up to 1.5°, scales of
+/// 0.98–1.02 per axis and shears of up to 0.02 (up to about 1 LR px at the corners of
+/// 80 x 80 frames beyond the nearest similarity).
+fn affine_burst(seed: u64) -> (Vec<Image>, Vec<Transform>) {
+    let ranges = TransformRanges {
+        model: Model::Affine,
+        max_rotation_deg: 1.5,
+        ..Default::default()
+    };
+    burst_under(ranges, seed)
+}
+
+#[test]
+fn a_biased_affine_fit_gives_way_to_similarities() {
+    // a rotated burst whose affine registration aliasing has biased, against its
+    // shifts and its exact similarities
+    let (frames, truth) = moved_burst(1.5, 24);
+    let dim = frames[0].dim();
+    let biased = falsely_stretched(&truth);
+    let registrar =
+        Scripted::new(&frames, &biased, Some(&shifts_at_centre(&truth, dim))).with_similarities(&truth);
+    let out = run_aliased(&frames, &registrar, RefineConfig::default());
+    let c = &out.motion_comparisons;
+    assert_eq!(c.len(), 2, "{c:?}");
+    assert_eq!((c[0].model, c[1].model), (Model::Translation, Model::Similarity));
+    // the rotation is real: translations lose, and the similarities win
+    assert!(!c[0].kept_simpler && c[1].kept_simpler, "{c:?}");
+    assert!(c[1].misfits.is_some(), "equal residuals rule nothing out: {c:?}");
+    // the burst is reconstructed (and refined) as similarities
+    assert!(
+        out.frames
+            .iter()
+            .all(|f| f.transform.model() <= Model::Similarity)
+    );
+}
+
+#[test]
+fn a_real_stretch_keeps_the_affine_model() {
+    // an affine burst registered exactly, against its shifts and its nearest
+    // similarities
+    let (frames, truth) = affine_burst(25);
+    let dim = frames[0].dim();
+    let nearest: Vec<Transform> = truth
+        .iter()
+        .map(|t| register::motion::project_to_model(t, Model::Similarity).unwrap())
+        .collect();
+    let registrar =
+        Scripted::new(&frames, &truth, Some(&shifts_at_centre(&truth, dim))).with_similarities(&nearest);
+    let c = comparisons(&frames, &registrar, RefineConfig::default());
+    assert_eq!(c.len(), 2, "{c:?}");
+    assert!(!c[0].kept_simpler && !c[1].kept_simpler, "{c:?}");
+    let m = c[1].misfits.expect("equal residuals rule nothing out");
+    assert!(m.misfit < 0.9 * m.simpler_misfit, "{c:?}");
 }
