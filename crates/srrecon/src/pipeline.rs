@@ -403,7 +403,7 @@ impl Pipeline {
                     };
                     let comparison;
                     (burst, rec, comparison) =
-                        self.weigh_simpler(frames, burst, rec, model, simpler.as_ref(), &rc, refine)?;
+                        self.weigh_simpler(frames, burst, rec, (model, simpler.as_ref()), &rc, refine)?;
                     let kept = comparison.kept_simpler;
                     motion_comparisons.push(comparison);
                     // the simplest model that explains the burst ends it
@@ -479,20 +479,18 @@ impl Pipeline {
         })
     }
 
-    /// [`RefineConfig::compare_simpler_models`]: registers the burst again with
-    /// `simpler` (the registration restricted to `model`); unless its residuals rule it
-    /// out ([`RefineConfig::max_residual_ratio`]), judges both sets of transforms by
+    /// [`RefineConfig::compare_simpler_models`]: registers the burst again with the
+    /// candidate `(model, simpler)` (the registration restricted to `model`); unless
+    /// its residuals rule it out ([`RefineConfig::max_residual_ratio`]), judges both sets of transforms by
     /// one solve each (the simpler set's within [`RefineConfig::comparison_budget`]),
     /// and returns the set kept with its full reconstruction (`rec` when the given set
     /// is kept).
-    #[allow(clippy::too_many_arguments)]
     fn weigh_simpler(
         &self,
         frames: &[Image],
         burst: RegisteredBurst,
         rec: Reconstruction,
-        model: Model,
-        simpler: &dyn Registrar,
+        (model, simpler): (Model, &dyn Registrar),
         rc: &ReconstructionConfig,
         refine: &RefineConfig,
     ) -> Result<(RegisteredBurst, Reconstruction, MotionComparison)> {
