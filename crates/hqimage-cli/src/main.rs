@@ -4,6 +4,7 @@
 //! prints one JSON object on stdout and nothing else there; messages and progress go to
 //! stderr. Exit status: 0 success, 1 processing failure, 2 bad usage or unreadable input.
 
+mod allocator;
 mod degrade;
 mod error;
 mod lens_cmd;
@@ -46,6 +47,7 @@ enum Command {
 }
 
 fn main() {
+    allocator::keep_freed_memory();
     let cli = Cli::parse();
     let result: Result<(), CliError> = match &cli.command {
         Command::Degrade(a) => degrade::run(a),

@@ -150,10 +150,17 @@ pub fn sample(src: &ArrayView2<'_, f32>, x: f64, y: f64, interp: Interpolation, 
             let (tx, ty) = ((x - xi as f64) as f32, (y - yi as f64) as f32);
             if xi >= 0 && yi >= 0 && xi + 1 < w as isize && yi + 1 < h as isize {
                 let (xu, yu) = (xi as usize, yi as usize);
-                let a = src[[yu, xu]];
-                let b = src[[yu, xu + 1]];
-                let c = src[[yu + 1, xu]];
-                let d = src[[yu + 1, xu + 1]];
+                // a standard-layout source reads both rows' pairs as slices (no 2-D
+                // index arithmetic per tap)
+                let i = yu * w + xu;
+                let ((a, b), (c, d)) =
+                    match src.as_slice().map(|s| (s.get(i..i + 2), s.get(i + w..i + w + 2))) {
+                        Some((Some(&[a, b]), Some(&[c, d]))) => ((a, b), (c, d)),
+                        _ => (
+                            (src[[yu, xu]], src[[yu, xu + 1]]),
+                            (src[[yu + 1, xu]], src[[yu + 1, xu + 1]]),
+                        ),
+                    };
                 return (a * (1.0 - tx) + b * tx) * (1.0 - ty) + (c * (1.0 - tx) + d * tx) * ty;
             }
             let a = tap(src, yi, xi, border);

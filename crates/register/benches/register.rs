@@ -2,6 +2,9 @@
 //! local phase, GD and features + RANSAC (`cargo bench -p register`), with all cores (rayon's default
 //! pool) and on one thread; and local phase with its default coarse initialisation
 //! (phase correlation on a level of at most 256 px, what `hqimage register` runs).
+//! Group `phase_correlation_256`: on the pair's central 256 x 256 crops, one phase
+//! correlation and the coarse initialisation's translation estimate (its sub-pixel
+//! resolution and refinement passes).
 //!
 //! The pair is also written to `target/bench-pairs/` (16-bit PNGs and the true
 //! matrix), so that peer tools can be timed on exactly the same input:
@@ -89,6 +92,23 @@ fn bench(c: &mut Criterion) {
     let default_phase = Config::new(Method::Phase, Model::Affine);
     g.bench_function("phase_with_initialisation", |b| {
         b.iter(|| register(r.view(), m.view(), &default_phase).is_ok())
+    });
+    g.finish();
+
+    let crop = |img: &Image| img.slice(ndarray::s![128..384, 128..384]).to_owned();
+    let (r256, m256) = (crop(&r), crop(&m));
+    let phase = register::local_phase::PhaseConfig::default();
+    let init = register::phasecorr::PhaseCorrConfig {
+        upsample: phase.init_upsample,
+        refinements: phase.init_refinements,
+        ..Default::default()
+    };
+    let mut g = c.benchmark_group("phase_correlation_256");
+    g.bench_function("one_correlation", |b| {
+        b.iter(|| register::phasecorr::phase_correlate(r256.view(), m256.view(), &init).is_ok())
+    });
+    g.bench_function("initialisation", |b| {
+        b.iter(|| register::phasecorr::register_translation(r256.view(), m256.view(), &init).is_ok())
     });
     g.finish();
 }

@@ -144,12 +144,13 @@ fn apodised(
     let (h, w) = img.dim();
     let (wy, wx) = (window(h), window(w));
     let mean = img.iter().map(|&v| v as f64).sum::<f64>() / (h * w).max(1) as f64;
-    Array2::from_shape_fn((canvas.0.max(h), canvas.1.max(w)), |(y, x)| {
-        match img.get((y, x)) {
-            Some(&v) => Complex64::new((v as f64 - mean) * wy[y] * wx[x], 0.0),
-            None => Complex64::new(0.0, 0.0),
+    let mut out = Array2::zeros((canvas.0.max(h), canvas.1.max(w)));
+    for ((src, mut dst), &wy) in img.rows().into_iter().zip(out.rows_mut()).zip(&wy) {
+        for ((d, &v), &wx) in dst.iter_mut().zip(src.iter()).zip(&wx) {
+            *d = Complex64::new((v as f64 - mean) * wy * wx, 0.0);
         }
-    })
+    }
+    out
 }
 
 /// `|z|` without `hypot`'s overflow guard: spectra of 0..255 images are far from the
@@ -164,11 +165,14 @@ pub(crate) fn cross_power(fr: &Array2<Complex64>, fm: &Array2<Complex64>, lowpas
     let (h, w) = fr.dim();
     // Relative magnitude below which a frequency is treated as absent.
     const MAG_FLOOR: f64 = 1e-12;
-    let max_mag = fr
-        .iter()
-        .zip(fm.iter())
-        .map(|(a, b)| magnitude(a * b.conj()))
-        .fold(0.0, f64::max);
+    let mut out = Array2::zeros((h, w));
+    let mut max_mag = 0.0_f64;
+    for ((r, m), mut o) in fr.rows().into_iter().zip(fm.rows()).zip(out.rows_mut()) {
+        for ((&r, &m), o) in r.iter().zip(m.iter()).zip(o.iter_mut()) {
+            *o = m * r.conj();
+            max_mag = max_mag.max(magnitude(*o));
+        }
+    }
     let floor = MAG_FLOOR * max_mag.max(f64::MIN_POSITIVE);
     // the Gaussian weight is separable: exp(-(fx² + fy²) / 2l²) = gx(fx) gy(fy), with
     // frequencies as fractions of Nyquist
@@ -185,14 +189,17 @@ pub(crate) fn cross_power(fr: &Array2<Complex64>, fm: &Array2<Complex64>, lowpas
             .collect()
     };
     let (gy, gx) = (weight(h), weight(w));
-    Array2::from_shape_fn((h, w), |(y, x)| {
-        let c = fm[[y, x]] * fr[[y, x]].conj();
-        let n = magnitude(c);
-        if n <= floor {
-            return Complex64::new(0.0, 0.0);
+    for (mut o, &gy) in out.rows_mut().into_iter().zip(&gy) {
+        for (o, &gx) in o.iter_mut().zip(&gx) {
+            let n = magnitude(*o);
+            *o = if n > floor {
+                *o * (gy * gx / n)
+            } else {
+                Complex64::new(0.0, 0.0)
+            };
         }
-        c * (gy[y] * gx[x] / n)
-    })
+    }
+    out
 }
 
 /// Locates the correlation peak of a cross-power spectrum `c` to sub-pixel precision.
@@ -206,10 +213,12 @@ pub(crate) fn locate_peak(c: &Array2<Complex64>, upsample: usize, fft: &Fft2) ->
         .sum::<f64>()
         .max(f64::MIN_POSITIVE);
     let (mut best, mut at) = (f64::MIN, (0usize, 0usize));
-    for ((y, x), v) in corr.indexed_iter() {
-        if v.re > best {
-            best = v.re;
-            at = (y, x);
+    for (y, row) in corr.rows().into_iter().enumerate() {
+        for (x, v) in row.iter().enumerate() {
+            if v.re > best {
+                best = v.re;
+                at = (y, x);
+            }
         }
     }
     let mut sy = signed_bin(at.0, h);
@@ -254,12 +263,19 @@ pub(crate) fn locate_peak(c: &Array2<Complex64>, upsample: usize, fft: &Fft2) ->
 fn dft_at(c: &Array2<Complex64>, ys: &[f64], xs: &[f64]) -> Array2<f64> {
     let (h, w) = c.dim();
     let tau = 2.0 * std::f64::consts::PI;
-    let ex = Array2::from_shape_fn((w, xs.len()), |(u, k)| {
-        Complex64::from_polar(1.0, tau * signed_bin(u, w) * xs[k] / w as f64)
-    });
-    let ey = Array2::from_shape_fn((ys.len(), h), |(j, v)| {
-        Complex64::from_polar(1.0, tau * signed_bin(v, h) * ys[j] / h as f64)
-    });
+    let mut ex = Array2::zeros((w, xs.len()));
+    for (u, mut row) in ex.rows_mut().into_iter().enumerate() {
+        let f = tau * signed_bin(u, w);
+        for (e, &x) in row.iter_mut().zip(xs) {
+            *e = Complex64::from_polar(1.0, f * x / w as f64);
+        }
+    }
+    let mut ey = Array2::zeros((ys.len(), h));
+    for (mut row, &y) in ey.rows_mut().into_iter().zip(ys) {
+        for (v, e) in row.iter_mut().enumerate() {
+            *e = Complex64::from_polar(1.0, tau * signed_bin(v, h) * y / h as f64);
+        }
+    }
     let t = c.dot(&ex);
     ey.dot(&t).mapv(|v| v.re)
 }
@@ -280,16 +296,40 @@ pub fn phase_correlate(
 fn correlate_with(
     reference: ArrayView2<'_, f32>,
     moving: ArrayView2<'_, f32>,
-    window: impl Fn(usize) -> Vec<f64> + Copy,
+    window: Window,
     fft: &Fft2,
     cfg: &PhaseCorrConfig,
 ) -> PeakEstimate {
-    let canvas = fft.dim();
-    let mut fr = apodised(reference, window, canvas);
-    let mut fm = apodised(moving, window, canvas);
-    fft.forward(&mut fr);
-    fft.forward(&mut fm);
+    let (fr, fm) = rayon::join(
+        || spectrum(reference, window, fft),
+        || spectrum(moving, window, fft),
+    );
     let c = cross_power(&fr, &fm, cfg.lowpass);
+    locate_peak(&c, cfg.upsample, fft)
+}
+
+/// A separable window: its weights for `n` samples.
+type Window = fn(usize) -> Vec<f64>;
+
+/// The spectrum of `img` apodised by `window` on the canvas of `fft`.
+fn spectrum(img: ArrayView2<'_, f32>, window: Window, fft: &Fft2) -> Array2<Complex64> {
+    let mut f = apodised(img, window, fft.dim());
+    fft.forward(&mut f);
+    f
+}
+
+/// Phase correlation of the reference spectrum `fr` (made by [`spectrum`] with the
+/// same window and `fft`) with `moving`: the refinement passes correlate one
+/// reference with several warped moving images.
+fn correlate_spectrum(
+    fr: &Array2<Complex64>,
+    moving: ArrayView2<'_, f32>,
+    window: Window,
+    fft: &Fft2,
+    cfg: &PhaseCorrConfig,
+) -> PeakEstimate {
+    let fm = spectrum(moving, window, fft);
+    let c = cross_power(fr, &fm, cfg.lowpass);
     locate_peak(&c, cfg.upsample, fft)
 }
 
@@ -308,14 +348,18 @@ const MIN_OVERLAP_SHARE: f64 = 0.1;
 /// energy): a second correlation with a mostly flat window (Tukey) sees it. When they
 /// disagree, the shift under which the images' overlapping parts correlate better
 /// wins.
+/// `hann_reference` is the reference's Hann-windowed spectrum on the canvas of `fft`.
 fn first_pass(
     reference: ArrayView2<'_, f32>,
     moving: ArrayView2<'_, f32>,
+    (hann_reference, fft): (&Array2<Complex64>, &Fft2),
     cfg: &PhaseCorrConfig,
 ) -> Result<PeakEstimate> {
-    let fft = Fft2::new(common_canvas(reference.dim(), moving.dim()));
-    let hann_pass = correlate_with(reference, moving, hann, &fft, cfg);
-    let flat = correlate_with(reference, moving, |n| tukey(n, FLAT_WINDOW_TAPER), &fft, cfg);
+    // independent correlations: the second core takes one when it is idle
+    let (hann_pass, flat) = rayon::join(
+        || correlate_spectrum(hann_reference, moving, hann, fft, cfg),
+        || correlate_with(reference, moving, |n| tukey(n, FLAT_WINDOW_TAPER), fft, cfg),
+    );
     let (a, b) = (hann_pass.shift, flat.shift);
     if (a.0 - b.0).hypot(a.1 - b.1) < SAME_SHIFT {
         return Ok(hann_pass);
@@ -384,7 +428,9 @@ pub fn register_translation_counted(
     cfg: &PhaseCorrConfig,
 ) -> Result<(Transform, f64, usize)> {
     cfg.validate()?;
-    let first = first_pass(reference, moving, cfg)?;
+    let fft = Fft2::new(common_canvas(reference.dim(), moving.dim()));
+    let hann_reference = spectrum(reference, hann, &fft);
+    let first = first_pass(reference, moving, (&hann_reference, &fft), cfg)?;
     if first.peak < cfg.min_peak {
         return Err(Error::NotConverged {
             method: "phasecorr",
@@ -398,10 +444,22 @@ pub fn register_translation_counted(
     let mut peak = first.peak;
     let opts = WarpOptions::default();
     let mut passes = 1;
+    // the warped moving image has the reference's size: a canvas of that size, where
+    // the first pass's reference spectrum serves when the sizes are equal
+    let refined = if fft.dim() == reference.dim() {
+        None
+    } else {
+        let fft = Fft2::new(reference.dim());
+        let fr = spectrum(reference, hann, &fft);
+        Some((fr, fft))
+    };
+    let (fr, fft) = refined
+        .as_ref()
+        .map_or((&hann_reference, &fft), |(fr, fft)| (fr, fft));
     for _ in 0..cfg.refinements {
         let t = Transform::translation(tx, ty);
         let w = warp(moving, &t, reference.dim(), &opts)?;
-        let r = phase_correlate(reference, w.image.view(), cfg)?;
+        let r = correlate_spectrum(fr, w.image.view(), hann, fft, cfg);
         tx += r.shift.0;
         ty += r.shift.1;
         peak = r.peak;
