@@ -136,11 +136,7 @@ pub(crate) fn common_canvas(a: (usize, usize), b: (usize, usize)) -> (usize, usi
 /// Mean-removed copy of `img` times the separable window `window(rows) x
 /// window(cols)` over the image's own extent, zero-padded to `canvas`, as complex
 /// numbers.
-fn apodised(
-    img: ArrayView2<'_, f32>,
-    window: impl Fn(usize) -> Vec<f64>,
-    canvas: (usize, usize),
-) -> Array2<Complex64> {
+fn apodised(img: ArrayView2<'_, f32>, window: Window, canvas: (usize, usize)) -> Array2<Complex64> {
     let (h, w) = img.dim();
     let (wy, wx) = (window(h), window(w));
     let mean = img.iter().map(|&v| v as f64).sum::<f64>() / (h * w).max(1) as f64;

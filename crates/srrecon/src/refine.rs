@@ -122,11 +122,13 @@
 //! took 0.68 s for 8 frames of 128 x 96 and 9.8 s for 8 of 512 x 512 (with the
 //! refinement's warm starts, commit b35d741), against 1.73 and 27.3 s with the full
 //! comparison and cold starts (commit 9541ef0) and 0.58 and 8.1 s before there was a
-//! comparison. Measured again at commit 2799fc5 it took 1.06 and 11.6 s, not
-//! bisected: the unrefined `pipeline_phase_registration` bench (173 ms at 128 x 96 in
-//! `docs/results/bench.md`) took 259–260 ms the same day, so the machine or an
-//! earlier change is the cause; the registration's second opinions are not (no frame
-//! of this burst gets one). The similarity comparison (this burst's affine motion
+//! comparison. Measured again at commit 2799fc5 it took 1.06 and 11.6 s; the
+//! unrefined `pipeline_phase_registration` bench (173 ms at 128 x 96 in
+//! `docs/results/bench.md`) took 259–260 ms the same day. That is the machine, not a
+//! change: `reconstruct_true_transforms` at eight commits from b35d741 on measured
+//! 140–208 ms in one session, the same code 166–208 ms minutes apart, against 105 ms
+//! in bench.md (and the registration's second opinions do not apply: no frame of
+//! this burst gets one). The similarity comparison (this burst's affine motion
 //! has a stretch and shear, so similarities are registered and then ruled out) makes
 //! it 1.23 and 14.4 s in back-to-back runs.
 
