@@ -13,7 +13,6 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::Instant;
 
 use imaging::geometry::{Model, Transform};
-use rayon::prelude::*;
 use register::{Config, Method};
 
 use crate::bounds::Figure;
@@ -167,8 +166,10 @@ pub fn run(dir: &Path) -> Result<(String, Vec<Figure>), String> {
         .collect();
     let done = AtomicUsize::new(0);
     let t0 = Instant::now();
+    // one at a time: a registration parallelises inside, and one timed while the pool
+    // runs others would be charged for whatever its idle joins stole
     let outs: Vec<Outcome> = jobs
-        .par_iter()
+        .iter()
         .map(|&(i, meth)| {
             let o = run_one(dir, &m, i, meth);
             let k = done.fetch_add(1, Ordering::Relaxed) + 1;
@@ -315,7 +316,7 @@ pub fn run(dir: &Path) -> Result<(String, Vec<Figure>), String> {
         }
     }
     md.push_str(&format!(
-        "\n{} registrations of {} pairs in {:.0} s on {} cores.\n",
+        "\n{} registrations of {} pairs, one at a time, in {:.0} s on {} cores.\n",
         outs.len(),
         m.pairs.len(),
         t0.elapsed().as_secs_f64(),

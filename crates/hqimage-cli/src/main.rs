@@ -13,6 +13,7 @@ mod procam_cmd;
 mod progress;
 mod register_cmd;
 mod superres_cmd;
+mod threads;
 mod zoom_cmd;
 
 use clap::{Parser, Subcommand};
@@ -48,6 +49,7 @@ enum Command {
 
 fn main() {
     allocator::keep_freed_memory();
+    threads::work_on_main_thread();
     let cli = Cli::parse();
     let result: Result<(), CliError> = match &cli.command {
         Command::Degrade(a) => degrade::run(a),

@@ -21,7 +21,7 @@
 
 use imaging::geometry::Transform;
 use imaging::warp::{Border, Interpolation, WarpOptions, warp};
-use ndarray::{Array2, ArrayView2};
+use ndarray::{Array2, ArrayView2, s};
 use num_complex::Complex64;
 
 use crate::error::{Error, Result};
@@ -140,10 +140,24 @@ fn apodised(img: ArrayView2<'_, f32>, window: Window, canvas: (usize, usize)) ->
     let (h, w) = img.dim();
     let (wy, wx) = (window(h), window(w));
     let mean = img.iter().map(|&v| v as f64).sum::<f64>() / (h * w).max(1) as f64;
-    let mut out = Array2::zeros((canvas.0.max(h), canvas.1.max(w)));
+    let value = |v: f32, wy: f64, wx: f64| Complex64::new((v as f64 - mean) * wy * wx, 0.0);
+    let dim = (canvas.0.max(h), canvas.1.max(w));
+    if dim == (h, w) {
+        // no padding: filled in one pass, without zeroing first
+        let values = img
+            .rows()
+            .into_iter()
+            .zip(&wy)
+            .flat_map(|(src, &wy)| src.into_iter().zip(&wx).map(move |(&v, &wx)| value(v, wy, wx)))
+            .collect();
+        if let Ok(out) = Array2::from_shape_vec(dim, values) {
+            return out;
+        }
+    }
+    let mut out = Array2::zeros(dim);
     for ((src, mut dst), &wy) in img.rows().into_iter().zip(out.rows_mut()).zip(&wy) {
         for ((d, &v), &wx) in dst.iter_mut().zip(src.iter()).zip(&wx) {
-            *d = Complex64::new((v as f64 - mean) * wy * wx, 0.0);
+            *d = value(v, wy, wx);
         }
     }
     out
@@ -200,9 +214,40 @@ pub(crate) fn cross_power(fr: &Array2<Complex64>, fm: &Array2<Complex64>, lowpas
 
 /// Locates the correlation peak of a cross-power spectrum `c` to sub-pixel precision.
 pub(crate) fn locate_peak(c: &Array2<Complex64>, upsample: usize, fft: &Fft2) -> PeakEstimate {
-    let (h, w) = c.dim();
     let mut corr = c.clone();
     fft.inverse(&mut corr);
+    refine_peak(c, &corr, |v| v.re, upsample)
+}
+
+/// [`locate_peak`] of two cross-power spectra from one inverse transform: each is
+/// Hermitian (its surface is real), so the transform of `c1 + i c2` carries the first
+/// surface in its real part and the second in its imaginary part.
+fn locate_peak_pair(
+    c1: &Array2<Complex64>,
+    c2: &Array2<Complex64>,
+    upsample: usize,
+    fft: &Fft2,
+) -> (PeakEstimate, PeakEstimate) {
+    let mut z = c1.clone();
+    for (z, &b) in z.iter_mut().zip(c2.iter()) {
+        *z += Complex64::new(-b.im, b.re);
+    }
+    fft.inverse(&mut z);
+    rayon::join(
+        || refine_peak(c1, &z, |v| v.re, upsample),
+        || refine_peak(c2, &z, |v| v.im, upsample),
+    )
+}
+
+/// The peak of the correlation surface `part(corr)` (the inverse transform of `c`) at
+/// a whole pixel, refined on the matrix DFT of `c`.
+fn refine_peak(
+    c: &Array2<Complex64>,
+    corr: &Array2<Complex64>,
+    part: fn(&Complex64) -> f64,
+    upsample: usize,
+) -> PeakEstimate {
+    let (h, w) = c.dim();
     let norm: f64 = c
         .iter()
         .map(|&v| magnitude(v))
@@ -211,8 +256,9 @@ pub(crate) fn locate_peak(c: &Array2<Complex64>, upsample: usize, fft: &Fft2) ->
     let (mut best, mut at) = (f64::MIN, (0usize, 0usize));
     for (y, row) in corr.rows().into_iter().enumerate() {
         for (x, v) in row.iter().enumerate() {
-            if v.re > best {
-                best = v.re;
+            let v = part(v);
+            if v > best {
+                best = v;
                 at = (y, x);
             }
         }
@@ -255,7 +301,13 @@ pub(crate) fn locate_peak(c: &Array2<Complex64>, upsample: usize, fft: &Fft2) ->
     }
 }
 
-/// Real part of the inverse DFT of `c` evaluated at the points `ys x xs` (matrix DFT).
+/// Real part of the inverse DFT of the Hermitian `c` (the spectrum of a real surface)
+/// evaluated at the points `ys x xs` (matrix DFT), `Re(E_y c E_x)`.
+///
+/// The product `T = c E_x` is formed for the rows of non-negative frequency only; a
+/// row of frequency `-v` is `T(-v) = T(v)* + c(v, w/2)* 2i sin(π x)`, by `c(-v, -u) =
+/// c(v, u)*`, where the second term is the Nyquist column's (for even `w`), whose
+/// frequency `w/2` is its own mirror. That halves the work.
 fn dft_at(c: &Array2<Complex64>, ys: &[f64], xs: &[f64]) -> Array2<f64> {
     let (h, w) = c.dim();
     let tau = 2.0 * std::f64::consts::PI;
@@ -272,7 +324,29 @@ fn dft_at(c: &Array2<Complex64>, ys: &[f64], xs: &[f64]) -> Array2<f64> {
             *e = Complex64::from_polar(1.0, tau * signed_bin(v, h) * y / h as f64);
         }
     }
-    let t = c.dot(&ex);
+    let half = h / 2 + 1;
+    let mut t = Array2::zeros((h, xs.len()));
+    t.slice_mut(s![..half, ..])
+        .assign(&c.slice(s![..half, ..]).dot(&ex));
+    // the Nyquist column's share of each mirrored row, per sample x: 2i sin(π x)
+    let nyquist: Vec<Complex64> = xs
+        .iter()
+        .map(|&x| {
+            if w % 2 == 0 {
+                Complex64::new(0.0, 2.0 * (std::f64::consts::PI * x).sin())
+            } else {
+                Complex64::new(0.0, 0.0)
+            }
+        })
+        .collect();
+    for v in half..h {
+        let mirror = h - v;
+        let cn = c[[mirror, w / 2]].conj();
+        let (src, mut dst) = t.multi_slice_mut((s![mirror, ..], s![v, ..]));
+        for ((d, s), n) in dst.iter_mut().zip(src.iter()).zip(&nyquist) {
+            *d = s.conj() + cn * n;
+        }
+    }
     ey.dot(&t).mapv(|v| v.re)
 }
 
@@ -296,10 +370,7 @@ fn correlate_with(
     fft: &Fft2,
     cfg: &PhaseCorrConfig,
 ) -> PeakEstimate {
-    let (fr, fm) = rayon::join(
-        || spectrum(reference, window, fft),
-        || spectrum(moving, window, fft),
-    );
+    let (fr, fm) = spectrum_pair(reference, moving, window, fft);
     let c = cross_power(&fr, &fm, cfg.lowpass);
     locate_peak(&c, cfg.upsample, fft)
 }
@@ -312,6 +383,53 @@ fn spectrum(img: ArrayView2<'_, f32>, window: Window, fft: &Fft2) -> Array2<Comp
     let mut f = apodised(img, window, fft.dim());
     fft.forward(&mut f);
     f
+}
+
+/// The spectra of `a` and `b`, each made as by [`spectrum`], from one complex
+/// transform: both apodised images are real, so with `Z` the transform of `a + i b`,
+/// `A(k) = (Z(k) + Z*(-k)) / 2` and `B(k) = (Z(k) - Z*(-k)) / 2i`. Both come out
+/// exactly Hermitian.
+fn spectrum_pair(
+    a: ArrayView2<'_, f32>,
+    b: ArrayView2<'_, f32>,
+    window: Window,
+    fft: &Fft2,
+) -> (Array2<Complex64>, Array2<Complex64>) {
+    let (mut z, mut other) = rayon::join(
+        || apodised(a, window, fft.dim()),
+        || apodised(b, window, fft.dim()),
+    );
+    for (z, o) in z.iter_mut().zip(other.iter()) {
+        z.im = o.re;
+    }
+    fft.forward(&mut z);
+    let (h, w) = z.dim();
+    if let (Some(zs), Some(bs)) = (z.as_slice_mut(), other.as_slice_mut()) {
+        // each bin and its mirror (-v, -u) are unpacked together, in place in `z`
+        for v in 0..h {
+            let vn = (h - v) % h;
+            for u in 0..w {
+                let un = (w - u) % w;
+                let (k, kn) = (v * w + u, vn * w + un);
+                if kn < k {
+                    continue;
+                }
+                let (p, q) = (zs[k], zs[kn]);
+                let spectrum_a =
+                    |p: Complex64, q: Complex64| Complex64::new(0.5 * (p.re + q.re), 0.5 * (p.im - q.im));
+                let spectrum_b =
+                    |p: Complex64, q: Complex64| Complex64::new(0.5 * (p.im + q.im), 0.5 * (q.re - p.re));
+                zs[k] = spectrum_a(p, q);
+                bs[k] = spectrum_b(p, q);
+                zs[kn] = spectrum_a(q, p);
+                bs[kn] = spectrum_b(q, p);
+            }
+        }
+        (z, other)
+    } else {
+        // not reached: both arrays are made in standard layout above
+        (spectrum(a, window, fft), spectrum(b, window, fft))
+    }
 }
 
 /// Phase correlation of the reference spectrum `fr` (made by [`spectrum`] with the
@@ -344,18 +462,20 @@ const MIN_OVERLAP_SHARE: f64 = 0.1;
 /// energy): a second correlation with a mostly flat window (Tukey) sees it. When they
 /// disagree, the shift under which the images' overlapping parts correlate better
 /// wins.
-/// `hann_reference` is the reference's Hann-windowed spectrum on the canvas of `fft`.
+/// `hann_spectra` are the two images' Hann-windowed spectra on the canvas of `fft`.
 fn first_pass(
     reference: ArrayView2<'_, f32>,
     moving: ArrayView2<'_, f32>,
-    (hann_reference, fft): (&Array2<Complex64>, &Fft2),
+    (hann_spectra, fft): ((&Array2<Complex64>, &Array2<Complex64>), &Fft2),
     cfg: &PhaseCorrConfig,
 ) -> Result<PeakEstimate> {
-    // independent correlations: the second core takes one when it is idle
-    let (hann_pass, flat) = rayon::join(
-        || correlate_spectrum(hann_reference, moving, hann, fft, cfg),
-        || correlate_with(reference, moving, |n| tukey(n, FLAT_WINDOW_TAPER), fft, cfg),
+    // independent: the second core takes one when it is idle
+    let (hann_power, (flat_reference, flat_moving)) = rayon::join(
+        || cross_power(hann_spectra.0, hann_spectra.1, cfg.lowpass),
+        || spectrum_pair(reference, moving, |n| tukey(n, FLAT_WINDOW_TAPER), fft),
     );
+    let flat_power = cross_power(&flat_reference, &flat_moving, cfg.lowpass);
+    let (hann_pass, flat) = locate_peak_pair(&hann_power, &flat_power, cfg.upsample, fft);
     let (a, b) = (hann_pass.shift, flat.shift);
     if (a.0 - b.0).hypot(a.1 - b.1) < SAME_SHIFT {
         return Ok(hann_pass);
@@ -365,19 +485,41 @@ fn first_pass(
     let ((h, w), (hm, wm)) = (reference.dim(), moving.dim());
     // reference pixels 0..n whose shifted position lies in the moving image's 0..m
     let common = |n: usize, m: usize, d: f64| (n as f64).min(m as f64 - d) - d.min(0.0).abs();
-    let score = |e: &PeakEstimate| -> Result<f64> {
+    let score = |e: &PeakEstimate| -> f64 {
         let (dx, dy) = (e.shift.0.round(), e.shift.1.round());
         let overlap = common(w, wm, dx).max(0.0) * common(h, hm, dy).max(0.0);
         if overlap < MIN_OVERLAP_SHARE * (h * w).min(hm * wm) as f64 {
-            return Ok(f64::MIN);
+            return f64::MIN;
         }
-        aligned_correlation(reference, moving, &Transform::translation(dx, dy))
+        // the overlap test bounds both shifts by the sides
+        shifted_correlation(reference, moving, (dx as isize, dy as isize))
     };
-    Ok(if score(&flat)? > score(&hann_pass)? {
+    Ok(if score(&flat) > score(&hann_pass) {
         flat
     } else {
         hann_pass
     })
+}
+
+/// [`aligned_correlation`] under the whole-pixel shift `(dx, dy)`, `moving(x + dx, y +
+/// dy)`, without a warp: the pixels pair up directly, in the same order, so the value
+/// is the same.
+fn shifted_correlation(
+    reference: ArrayView2<'_, f32>,
+    moving: ArrayView2<'_, f32>,
+    (dx, dy): (isize, isize),
+) -> f64 {
+    let (hm, wm) = (moving.nrows() as isize, moving.ncols() as isize);
+    let pairs = reference.rows().into_iter().enumerate().flat_map(|(y, row)| {
+        let my = y as isize + dy;
+        let mrow = (0..hm).contains(&my).then(|| moving.row(my as usize));
+        row.into_iter().enumerate().filter_map(move |(x, &a)| {
+            let mx = x as isize + dx;
+            let m = mrow.as_ref()?;
+            (0..wm).contains(&mx).then(|| (a as f64, m[mx as usize] as f64))
+        })
+    });
+    imaging::metrics::correlation(pairs).unwrap_or(0.0)
 }
 
 /// The correlation coefficient of `reference` and `moving` warped into its frame by
@@ -425,8 +567,8 @@ pub fn register_translation_counted(
 ) -> Result<(Transform, f64, usize)> {
     cfg.validate()?;
     let fft = Fft2::new(common_canvas(reference.dim(), moving.dim()));
-    let hann_reference = spectrum(reference, hann, &fft);
-    let first = first_pass(reference, moving, (&hann_reference, &fft), cfg)?;
+    let (hann_reference, hann_moving) = spectrum_pair(reference, moving, hann, &fft);
+    let first = first_pass(reference, moving, ((&hann_reference, &hann_moving), &fft), cfg)?;
     if first.peak < cfg.min_peak {
         return Err(Error::NotConverged {
             method: "phasecorr",
@@ -465,4 +607,102 @@ pub fn register_translation_counted(
         }
     }
     Ok((Transform::translation(tx, ty), peak, passes))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A deterministic, non-symmetric test image of `dim` pixels.
+    fn image(dim: (usize, usize), seed: f32) -> Array2<f32> {
+        Array2::from_shape_fn(dim, |(y, x)| {
+            (seed * 0.37 * x as f32 + 0.11 * (y * y) as f32).sin() * 40.0 + 0.3 * (x * y) as f32
+        })
+    }
+
+    fn max_abs(a: &Array2<Complex64>) -> f64 {
+        a.iter().map(|&v| magnitude(v)).fold(0.0, f64::max)
+    }
+
+    #[test]
+    fn a_packed_pair_of_spectra_matches_two_transforms() {
+        // even and odd sides, and images of different sizes on a common canvas
+        for (da, db) in [((16, 12), (16, 12)), ((15, 9), (15, 9)), ((13, 10), (9, 7))] {
+            let (a, b) = (image(da, 1.0), image(db, 2.3));
+            let fft = Fft2::new(common_canvas(da, db));
+            let (pa, pb) = spectrum_pair(a.view(), b.view(), hann, &fft);
+            let (sa, sb) = (spectrum(a.view(), hann, &fft), spectrum(b.view(), hann, &fft));
+            for (packed, single) in [(&pa, &sa), (&pb, &sb)] {
+                let scale = max_abs(single);
+                assert!(scale > 1.0);
+                let diff = max_abs(&(packed - single));
+                assert!(diff <= 1e-12 * scale, "{da:?} {db:?}: {diff:e} of {scale:e}");
+            }
+        }
+    }
+
+    #[test]
+    fn the_folded_matrix_dft_matches_the_full_sum() {
+        for dim in [(16, 12), (15, 9), (8, 7), (1, 6)] {
+            let (a, b) = (image(dim, 1.7), image(dim, 0.6));
+            let fft = Fft2::new(dim);
+            let (fa, fb) = spectrum_pair(a.view(), b.view(), hann, &fft);
+            let c = cross_power(&fa, &fb, 0.5);
+            let (h, w) = dim;
+            let ys = [-1.3, 0.0, 0.45, 2.05];
+            let xs = [-0.7, 0.25, 1.5];
+            let folded = dft_at(&c, &ys, &xs);
+            let tau = 2.0 * std::f64::consts::PI;
+            for (j, &y) in ys.iter().enumerate() {
+                for (k, &x) in xs.iter().enumerate() {
+                    let mut sum = Complex64::new(0.0, 0.0);
+                    for v in 0..h {
+                        for u in 0..w {
+                            let phase =
+                                tau * (signed_bin(v, h) * y / h as f64 + signed_bin(u, w) * x / w as f64);
+                            sum += c[[v, u]] * Complex64::from_polar(1.0, phase);
+                        }
+                    }
+                    let got = folded[[j, k]];
+                    assert!(
+                        (got - sum.re).abs() <= 1e-9 * (h * w) as f64,
+                        "{dim:?} at ({y}, {x}): {got} vs {}",
+                        sum.re
+                    );
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn a_packed_pair_of_peaks_matches_two_searches() {
+        let dim = (32, 24);
+        let fft = Fft2::new(dim);
+        let (a, b, c) = (image(dim, 1.0), image(dim, 1.9), image(dim, 0.8));
+        let (fa, fb) = spectrum_pair(a.view(), b.view(), hann, &fft);
+        let (_, fc) = spectrum_pair(a.view(), c.view(), hann, &fft);
+        let (p1, p2) = (cross_power(&fa, &fb, 0.5), cross_power(&fa, &fc, 0.5));
+        let (e1, e2) = locate_peak_pair(&p1, &p2, 20, &fft);
+        for (pair, single) in [(e1, locate_peak(&p1, 20, &fft)), (e2, locate_peak(&p2, 20, &fft))] {
+            assert_eq!(pair.shift, single.shift);
+            assert!((pair.peak - single.peak).abs() <= 1e-12);
+        }
+    }
+
+    #[test]
+    fn a_whole_pixel_shift_correlates_as_the_warp_does() {
+        let reference = image((20, 17), 1.3);
+        for moving in [image((20, 17), 0.9), image((14, 19), 2.1)] {
+            for shift in [(0, 0), (3, -2), (-5, 4), (16, 0), (0, -19), (30, 2)] {
+                let t = Transform::translation(shift.0 as f64, shift.1 as f64);
+                let warped = aligned_correlation(reference.view(), moving.view(), &t).unwrap_or(f64::NAN);
+                let direct = shifted_correlation(reference.view(), moving.view(), shift);
+                assert_eq!(
+                    direct.to_bits(),
+                    warped.to_bits(),
+                    "{shift:?}: {direct} vs {warped}"
+                );
+            }
+        }
+    }
 }

@@ -163,13 +163,20 @@ pub struct PhaseConfig {
     /// the identity (default 0.1).
     pub init_min_peak: f64,
     /// Sub-pixel resolution of the coarse initialisation's phase correlation (its
-    /// peak to `1 / init_upsample` pixel of the initialisation level; default 10). The
+    /// peak to `1 / init_upsample` pixel of the initialisation level; default 4). The
     /// iterations need the start only within their capture range of several pixels,
     /// so the standalone method's 1/100 px over up to 10 passes (several times the
-    /// work) buys nothing here.
+    /// work) buys nothing here. With 1/4 px and no refinement pass instead of 1/10 px
+    /// and one pass, every accuracy cell of `cargo xtask peers` (988 pairs) and of
+    /// `cargo xtask tables --only registration` stayed the same, failures and wrong
+    /// answers included, for about half the initialisation's work (one correlation
+    /// instead of two, its peak's ±1.5 px neighbourhood sampled 13 x 13 instead of
+    /// 31 x 31).
     pub init_upsample: usize,
     /// Bias-removing re-estimation passes of the coarse initialisation's phase
-    /// correlation (default 1; the standalone method allows up to 10).
+    /// correlation (default 0: the window's bias towards zero shift, a small fraction
+    /// of a pixel, is far inside the iterations' capture range; the standalone method
+    /// allows up to 10).
     pub init_refinements: usize,
     /// Smallest fraction of the reference that must map inside the moving image for
     /// a result to be accepted (default 0.3).
@@ -224,8 +231,8 @@ impl Default for PhaseConfig {
             init_max_side: 256,
             max_periodicity: 0.8,
             init_min_peak: 0.1,
-            init_upsample: 10,
-            init_refinements: 1,
+            init_upsample: 4,
+            init_refinements: 0,
             min_overlap: 0.3,
         }
     }
