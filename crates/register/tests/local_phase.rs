@@ -171,7 +171,11 @@ fn a_failed_run_keeps_the_best_correlated_retry() {
 /// Pairs on which the iterations, started from the weak translation correlation of a
 /// rotated and scaled view, settle on a false fit with a plausible residual (found by
 /// a search over procedural scenes). The aligned images do not correlate under such a
-/// fit, so the runs from the other initialisations are consulted and win.
+/// fit, so the runs from the other initialisations are consulted and win. (The
+/// translation correlation finds no peak on these; with the default
+/// [`register::local_phase::PhaseConfig::init_fallback`] the first run starts from
+/// Fourier–Mellin instead and is right on most of them, so the second opinion is
+/// tested without the fallback.)
 #[test]
 fn false_fits_get_a_second_opinion() {
     use imaging::scenes::Scene;
@@ -182,11 +186,19 @@ fn false_fits_get_a_second_opinion() {
         (Scene::Buildings, 2, 4.0, 0.85, -30.0, 0.0),
         (Scene::Text, 0, 4.0, 0.85, -30.0, 0.0),
     ];
-    let mut wrong_without = 0;
+    let (mut wrong_without, mut right_from_fallback) = (0, 0);
     for (scene, seed, deg, scale, tx, ty) in cases {
         let truth = affine_about_centre(dim, deg, scale, 0.0, tx, ty).generalised_to(Model::Similarity);
         let (reference, moving) = views_of_one_scene(scene, seed, dim, &truth);
-        let cfg = Config::new(Method::Phase, Model::Similarity);
+        let mut first_only = Config::new(Method::Phase, Model::Similarity);
+        first_only.phase.second_opinion_correlation = -1.0;
+        if register(reference.view(), moving.view(), &first_only)
+            .is_ok_and(|r| eps_ms(&r.transform, &truth, dim) < 0.05)
+        {
+            right_from_fallback += 1;
+        }
+        let mut cfg = Config::new(Method::Phase, Model::Similarity);
+        cfg.phase.init_fallback = None;
         let got = register(reference.view(), moving.view(), &cfg).unwrap();
         let e = eps_ms(&got.transform, &truth, dim);
         assert!(e < 0.05, "{scene:?} seed {seed}: eps_ms {e:.3} px");
@@ -202,6 +214,10 @@ fn false_fits_get_a_second_opinion() {
     assert!(
         wrong_without >= 3,
         "only {wrong_without} of the cases fail without the second opinion"
+    );
+    assert!(
+        right_from_fallback >= 3,
+        "the fallback's first run is right on only {right_from_fallback} of the cases"
     );
 }
 

@@ -54,6 +54,16 @@ pub struct PhaseConfig {
     /// Coarse initialisation (default [`Init::PhaseCorrelation`]); ignored when
     /// [`crate::Config::initial`] is given.
     pub init: Init,
+    /// Initialisation tried when [`PhaseConfig::init`] finds no estimate (a weak peak
+    /// or an implausible shift), before the identity (default
+    /// [`Init::FourierMellin`]; `None`: straight to the identity). A translation
+    /// correlation loses its peak when the views are turned or scaled by more than a
+    /// few degrees or percent, where Fourier–Mellin still finds them; a start from
+    /// the identity then failed or settled on a false fit, and the retries from the
+    /// other initialisations took several times as long: on the `large` and `crop`
+    /// sets of `cargo xtask tables` the fallback took the median phase registration
+    /// from 636-657 to 83-88 ms and from 609 to 90 ms, every accuracy cell the same.
+    pub init_fallback: Option<Init>,
     /// Frequency stages, low to high: the filter angular frequencies (radians per
     /// pixel of the level) used together in each stage (default
     /// `[[0.3, 0.45, 0.7, 1.0], [0.6, 1.1]]`). Within a stage the higher
@@ -204,6 +214,7 @@ impl Default for PhaseConfig {
             max_levels: 6,
             min_level_side: 64,
             init: Init::PhaseCorrelation,
+            init_fallback: Some(Init::FourierMellin),
             stages: vec![vec![0.3, 0.45, 0.7, 1.0], vec![0.6, 1.1]],
             sigma: 3.0,
             sigma_across: 2.0,

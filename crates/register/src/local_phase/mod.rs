@@ -7,7 +7,8 @@
 //!    there, on the images as given: on the `large` registration set of `cargo xtask
 //!    tables` (any rotation, shifts up to a quarter of the side) the normalised images
 //!    alone left Fourier–Mellin without a peak on 3 of the 20 affine pairs, the images
-//!    as given on 1.
+//!    as given on 1. When the configured initialisation finds nothing either way,
+//!    [`PhaseConfig::init_fallback`] (Fourier–Mellin) is tried before the identity.
 //! 2. **Repeat**, coarse to fine over an image pyramid:
 //!    - warp the moving image into the reference frame with the current estimate,
 //!      `w(x) = moving(H x)` (bicubic);
@@ -111,6 +112,9 @@ use level::solve_level;
 /// the normalisation that suits the filters can flatten what the spectral methods
 /// read, such as Fourier–Mellin's log-polar magnitudes). Without an estimate, the
 /// identity.
+///
+/// When the configured initialisation finds nothing either way,
+/// [`PhaseConfig::init_fallback`] is tried the same way before the identity.
 fn initialise(
     normalised: (ArrayView2<'_, f32>, ArrayView2<'_, f32>),
     raw: (ArrayView2<'_, f32>, ArrayView2<'_, f32>),
@@ -118,19 +122,24 @@ fn initialise(
     model: Model,
     cfg: &crate::Config,
 ) -> Result<Transform> {
-    let t = coarse_estimate(normalised.0, normalised.1, model, cfg)
-        .or_else(|| {
-            let reduce = |img: ArrayView2<'_, f32>| {
-                (0..level).fold(img.to_owned(), |i, _| crate::pyramid::downsample(i.view()))
-            };
-            let (r, m) = (reduce(raw.0), reduce(raw.1));
-            coarse_estimate(r.view(), m.view(), model, cfg)
+    let reduce = |img: ArrayView2<'_, f32>| {
+        (0..level).fold(img.to_owned(), |i, _| crate::pyramid::downsample(i.view()))
+    };
+    let reduced = std::cell::OnceCell::new();
+    let estimate = |init: Init| {
+        coarse_estimate(normalised.0, normalised.1, model, init, cfg).or_else(|| {
+            let (r, m) = reduced.get_or_init(|| (reduce(raw.0), reduce(raw.1)));
+            coarse_estimate(r.view(), m.view(), model, init, cfg)
         })
+    };
+    let fallback = cfg.phase.init_fallback.filter(|&f| f != cfg.phase.init);
+    let t = estimate(cfg.phase.init)
+        .or_else(|| fallback.and_then(estimate))
         .unwrap_or_else(Transform::identity);
     project_to_model(&t, model)
 }
 
-/// The configured initialisation on `reference`/`moving` (one pyramid level), if it
+/// The initialisation `init` on `reference`/`moving` (one pyramid level), if it
 /// finds one. A weak correlation peak or an implausibly large shift (more than half
 /// the smaller side, which a correlation cannot tell from the opposite shift) gives
 /// none rather than seeding the iteration with noise.
@@ -138,6 +147,7 @@ fn coarse_estimate(
     reference: ArrayView2<'_, f32>,
     moving: ArrayView2<'_, f32>,
     model: Model,
+    init: Init,
     cfg: &crate::Config,
 ) -> Option<Transform> {
     let (rows, cols) = reference.dim();
@@ -148,7 +158,7 @@ fn coarse_estimate(
         refinements: cfg.phase.init_refinements,
         ..*pc
     };
-    let found = match cfg.phase.init {
+    let found = match init {
         Init::Identity => None,
         Init::PhaseCorrelation => {
             crate::phasecorr::register_translation(reference, moving, &coarse(&cfg.phasecorr)).ok()
@@ -285,21 +295,37 @@ fn plausible(
 /// mixture it was a 180° turn correlating 0.95 where the true fit correlates 0.998.
 /// Fine periodic texture, for example, can defeat phase
 /// correlation on a coarse level while the log-polar spectrum still fixes rotation
-/// and scale.
+/// and scale. The retries share the first run's pyramids, and a start one run
+/// already took (an initialisation that found what another found, or fell back to
+/// the same estimate or to the identity) is not run again: it would repeat that run.
 pub fn register_phase(
     reference: ArrayView2<'_, f32>,
     moving: ArrayView2<'_, f32>,
     cfg: &crate::Config,
 ) -> Result<crate::Registration> {
-    let first = register_phase_once(reference, moving, cfg);
+    let prepared = Prepared::new(reference, moving, cfg)?;
+    let mut starts = Vec::new();
+    // one run from `c`'s initialisation, or None when its start was run before
+    let mut run = |c: &crate::Config| -> Option<Result<(crate::Registration, f64)>> {
+        let h = match prepared.start(reference, moving, c) {
+            Ok(h) => h,
+            Err(e) => return Some(Err(e)),
+        };
+        if starts.iter().any(|s: &Transform| s.matrix() == h.matrix()) {
+            return None;
+        }
+        starts.push(h);
+        Some(prepared.iterate(h, c))
+    };
+    let first = run(cfg).unwrap_or(Err(Error::Singular("no start")));
     let retryable = |e: &Error| {
         matches!(
             e,
             Error::NotConverged { .. } | Error::TooLittleTexture { .. } | Error::Singular(_)
         )
     };
-    // the initialisations a retry or a second opinion runs from, in order
-    let others = || {
+    // the runs from the other initialisations that converge, with their correlations
+    let mut runs = || {
         [
             Init::FourierMellin,
             Init::PhaseCorrelation,
@@ -308,14 +334,13 @@ pub fn register_phase(
         ]
         .into_iter()
         .filter(|&init| init != cfg.phase.init)
-        .map(|init| {
+        .filter_map(|init| {
             let mut c = cfg.clone();
             c.phase.init = init;
-            c
+            run(&c)?.ok()
         })
+        .collect::<Vec<_>>()
     };
-    // the runs from the other initialisations that converge, with their correlations
-    let runs = || others().filter_map(|c| register_phase_once(reference, moving, &c).ok());
     match first {
         // A fit under which the images do not match can be a false one that the
         // iterations settled on from a poor start (a rotation or scale beyond the
@@ -323,167 +348,258 @@ pub fn register_phase(
         // the other initialisations give a second opinion, and the fit under which the
         // images correlate best is kept.
         Ok((r, corr)) if cfg.initial.is_none() && corr < cfg.phase.second_opinion_correlation => Ok(runs()
+            .into_iter()
             .fold((r, corr), |best, cand| if cand.1 > best.1 { cand } else { best })
             .0),
         Ok((r, _)) => Ok(r),
         // A failed run is retried from every other initialisation and, as for a second
         // opinion, the best-correlated fit is kept: the first retry to converge can be
         // a false fit.
-        Err(e) if cfg.initial.is_none() && retryable(&e) => {
-            runs().max_by(|a, b| a.1.total_cmp(&b.1)).map(|(r, _)| r).ok_or(e)
-        }
+        Err(e) if cfg.initial.is_none() && retryable(&e) => runs()
+            .into_iter()
+            .max_by(|a, b| a.1.total_cmp(&b.1))
+            .map(|(r, _)| r)
+            .ok_or(e),
         Err(e) => Err(e),
     }
 }
 
-/// One run of Algorithm 1 from `cfg`'s initialisation, with the correlation of the
-/// reference and the moving image aligned by it ([`aligned_correlation`]).
-fn register_phase_once(
-    reference: ArrayView2<'_, f32>,
-    moving: ArrayView2<'_, f32>,
-    cfg: &crate::Config,
-) -> Result<(crate::Registration, f64)> {
-    let pc = &cfg.phase;
-    pc.validate()?;
-    let model = cfg.model;
-    let (dim, moving_dim) = (reference.dim(), moving.dim());
-    let min_side = (2 * (pc.truncate * pc.sigma).ceil() as usize + 8).max(crate::MIN_SIDE);
-    for (rows, cols) in [dim, moving_dim] {
-        if rows.min(cols) < min_side {
-            return Err(Error::TooSmall {
-                rows,
-                cols,
-                min: min_side,
+/// The two images made ready for Algorithm 1, whatever the initialisation: checked
+/// for size and periodic texture, divided by their local means and reduced to
+/// pyramids of the levels the smaller image allows.
+struct Prepared<'a> {
+    cfg: &'a PhaseConfig,
+    model: Model,
+    dims: ((usize, usize), (usize, usize)),
+    pr: Pyramid,
+    pm: Pyramid,
+    /// The coarsest level both pyramids have.
+    top: usize,
+    /// The level the coarse initialisation runs on ([`PhaseConfig::init_max_side`]).
+    init_level: usize,
+}
+
+impl<'a> Prepared<'a> {
+    fn new(
+        reference: ArrayView2<'_, f32>,
+        moving: ArrayView2<'_, f32>,
+        cfg: &'a crate::Config,
+    ) -> Result<Self> {
+        let pc = &cfg.phase;
+        pc.validate()?;
+        let (dim, moving_dim) = (reference.dim(), moving.dim());
+        let min_side = (2 * (pc.truncate * pc.sigma).ceil() as usize + 8).max(crate::MIN_SIDE);
+        for (rows, cols) in [dim, moving_dim] {
+            if rows.min(cols) < min_side {
+                return Err(Error::TooSmall {
+                    rows,
+                    cols,
+                    min: min_side,
+                    method: "phase",
+                });
+            }
+        }
+        // both pyramids get the levels the smaller image allows
+        let smaller = (dim.0.min(moving_dim.0), dim.1.min(moving_dim.1));
+        let levels = level_count(smaller, pc.max_levels, pc.min_level_side.max(min_side));
+        // the periodicity check and the two images' preparation are independent
+        let prepare = |img: ArrayView2<'_, f32>| -> Result<Pyramid> {
+            let normalised = normalise_illumination(img, pc.illumination_sigma)?;
+            Ok(Pyramid::build(normalised.view(), levels, 1))
+        };
+        let (periodic, (pr, pm)) = rayon::join(
+            || {
+                if pc.max_periodicity < 1.0 {
+                    check_periodicity(reference, moving, pc.max_periodicity)
+                } else {
+                    Ok(())
+                }
+            },
+            || rayon::join(|| prepare(reference), || prepare(moving)),
+        );
+        periodic?;
+        let (pr, pm) = (pr?, pm?);
+        let top = pr.len().min(pm.len()) - 1;
+        let init_level = (0..=top)
+            .find(|&l| {
+                let (r, m) = (pr.levels[l].dim(), pm.levels[l].dim());
+                r.0.max(r.1).max(m.0).max(m.1) <= pc.init_max_side
+            })
+            .unwrap_or(top);
+        Ok(Self {
+            cfg: pc,
+            model: cfg.model,
+            dims: (dim, moving_dim),
+            pr,
+            pm,
+            top,
+            init_level,
+        })
+    }
+
+    /// The start of a run from `cfg`'s initialisation ([`crate::Config::initial`] if
+    /// given), at full resolution. `reference` and `moving` are the images the
+    /// preparation was made from.
+    fn start(
+        &self,
+        reference: ArrayView2<'_, f32>,
+        moving: ArrayView2<'_, f32>,
+        cfg: &crate::Config,
+    ) -> Result<Transform> {
+        let (level, model) = (self.init_level, self.model);
+        match cfg.initial {
+            Some(t) => project_to_model(&t, model),
+            None => from_level(
+                &initialise(
+                    (self.pr.levels[level].view(), self.pm.levels[level].view()),
+                    (reference, moving),
+                    level,
+                    model,
+                    cfg,
+                )?,
+                level,
+            ),
+        }
+    }
+
+    /// One run of Algorithm 1 from `h`, with the correlation of the reference and the
+    /// moving image aligned by its result ([`aligned_correlation`]).
+    fn iterate(&self, mut h: Transform, cfg: &crate::Config) -> Result<(crate::Registration, f64)> {
+        let (pc, model, top) = (self.cfg, self.model, self.top);
+        let (pr, pm) = (&self.pr, &self.pm);
+        let (dim, moving_dim) = self.dims;
+        let mut iterations = 0;
+        let mut last = None;
+        for level in (0..=top).rev() {
+            let hl = to_level(&h, level)?.generalised_to(model);
+            let first_stage = if level == top { 0 } else { pc.fine_start_stage };
+            let tol = if level == 0 {
+                pc.tolerance
+            } else {
+                pc.coarse_tolerance
+            };
+            let ldim = pr.levels[level].dim();
+            let max_iterations = if level == 0 || level == top {
+                pc.max_iterations
+            } else {
+                pc.intermediate_iterations.min(pc.max_iterations)
+            };
+            let solved = solve_level(
+                pr.levels[level].view(),
+                pm.levels[level].view(),
+                hl,
+                model,
+                first_stage,
+                tol,
+                max_iterations,
+                pc,
+            );
+            let o = match solved {
+                Ok(o) => o,
+                // a coarse level may lack texture (fine periodic patterns vanish there):
+                // keep the estimate and let the finer levels work
+                Err(Error::TooLittleTexture { .. } | Error::Singular(_)) if level > 0 => continue,
+                Err(e) => return Err(e),
+            };
+            iterations += o.iterations;
+            // a coarse level whose iterations wandered far (beyond any capture range)
+            // is not trusted; its start is handed down instead
+            let moved = level_motion(&hl, &o.h, ldim);
+            let max_move = MAX_LEVEL_MOVE * ldim.0.min(ldim.1) as f64 + MAX_LEVEL_MOVE_PX;
+            if level > 0 && (!moved.is_finite() || moved > max_move) {
+                continue;
+            }
+            h = from_level(&o.h, level)?.generalised_to(model);
+            h = Transform::with_model(*h.matrix(), model).unwrap_or(h);
+            if level == 0 {
+                last = Some(o);
+            }
+        }
+        plausible(&h, dim, moving_dim, pc.min_overlap)?;
+        let Some(o) = last else {
+            return Err(Error::Singular("empty pyramid"));
+        };
+        if !o.converged && !cfg.allow_unconverged {
+            return Err(Error::NotConverged {
                 method: "phase",
+                detail: format!(
+                    "{} iterations at full resolution, last update {:.2e} px > tolerance {:.1e}",
+                    o.iterations, o.last_update, pc.tolerance
+                ),
             });
         }
-    }
-    // both pyramids get the levels the smaller image allows
-    let smaller = (dim.0.min(moving_dim.0), dim.1.min(moving_dim.1));
-    let levels = level_count(smaller, pc.max_levels, pc.min_level_side.max(min_side));
-    // the periodicity check and the two images' preparation are independent
-    let prepare = |img: ArrayView2<'_, f32>| -> Result<Pyramid> {
-        let normalised = normalise_illumination(img, pc.illumination_sigma)?;
-        Ok(Pyramid::build(normalised.view(), levels, 1))
-    };
-    let (periodic, (pr, pm)) = rayon::join(
-        || {
-            if pc.max_periodicity < 1.0 {
-                check_periodicity(reference, moving, pc.max_periodicity)
-            } else {
-                Ok(())
-            }
-        },
-        || rayon::join(|| prepare(reference), || prepare(moving)),
-    );
-    periodic?;
-    let (pr, pm) = (pr?, pm?);
-    let top = pr.len().min(pm.len()) - 1;
-    let init_level = (0..=top)
-        .find(|&l| {
-            let (r, m) = (pr.levels[l].dim(), pm.levels[l].dim());
-            r.0.max(r.1).max(m.0).max(m.1) <= pc.init_max_side
-        })
-        .unwrap_or(top);
-    let mut h = match cfg.initial {
-        Some(t) => project_to_model(&t, model)?,
-        None => from_level(
-            &initialise(
-                (pr.levels[init_level].view(), pm.levels[init_level].view()),
-                (reference, moving),
-                init_level,
-                model,
-                cfg,
-            )?,
-            init_level,
-        )?,
-    };
-    let mut iterations = 0;
-    let mut last = None;
-    for level in (0..=top).rev() {
-        let hl = to_level(&h, level)?.generalised_to(model);
-        let first_stage = if level == top { 0 } else { pc.fine_start_stage };
-        let tol = if level == 0 {
-            pc.tolerance
-        } else {
-            pc.coarse_tolerance
-        };
-        let ldim = pr.levels[level].dim();
-        let max_iterations = if level == 0 || level == top {
-            pc.max_iterations
-        } else {
-            pc.intermediate_iterations.min(pc.max_iterations)
-        };
-        let solved = solve_level(
-            pr.levels[level].view(),
-            pm.levels[level].view(),
-            hl,
-            model,
-            first_stage,
-            tol,
-            max_iterations,
-            pc,
-        );
-        let o = match solved {
-            Ok(o) => o,
-            // a coarse level may lack texture (fine periodic patterns vanish there):
-            // keep the estimate and let the finer levels work
-            Err(Error::TooLittleTexture { .. } | Error::Singular(_)) if level > 0 => continue,
-            Err(e) => return Err(e),
-        };
-        iterations += o.iterations;
-        // a coarse level whose iterations wandered far (beyond any capture range)
-        // is not trusted; its start is handed down instead
-        let moved = level_motion(&hl, &o.h, ldim);
-        let max_move = MAX_LEVEL_MOVE * ldim.0.min(ldim.1) as f64 + MAX_LEVEL_MOVE_PX;
-        if level > 0 && (!moved.is_finite() || moved > max_move) {
-            continue;
+        if o.residual > pc.max_residual && !cfg.allow_unconverged {
+            return Err(Error::NotConverged {
+                method: "phase",
+                detail: format!(
+                    "weighted RMS local-shift residual {:.3} px exceeds {:.3} px: the model does not \
+                     explain the local shifts",
+                    o.residual, pc.max_residual
+                ),
+            });
         }
-        h = from_level(&o.h, level)?.generalised_to(model);
-        h = Transform::with_model(*h.matrix(), model).unwrap_or(h);
-        if level == 0 {
-            last = Some(o);
-        }
+        // on the illumination-normalised images, at most one level down: a false fit is
+        // off by far more than a pixel there
+        let check_level = top.min(1);
+        let correlation = aligned_correlation(
+            pr.levels[check_level].view(),
+            pm.levels[check_level].view(),
+            &to_level(&h, check_level)?,
+        )?;
+        Ok((
+            crate::Registration {
+                transform: h,
+                iterations,
+                converged: o.converged,
+                residual: o.residual,
+                pixels_used: o.used,
+            },
+            correlation,
+        ))
     }
-    plausible(&h, dim, moving_dim, pc.min_overlap)?;
-    let Some(o) = last else {
-        return Err(Error::Singular("empty pyramid"));
-    };
-    if !o.converged && !cfg.allow_unconverged {
-        return Err(Error::NotConverged {
-            method: "phase",
-            detail: format!(
-                "{} iterations at full resolution, last update {:.2e} px > tolerance {:.1e}",
-                o.iterations, o.last_update, pc.tolerance
-            ),
-        });
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use imaging::scenes::{Scene, render};
+    use imaging::warp::{WarpOptions, warp};
+
+    /// A reference cut from a rendered scene and a view of the scene turned and
+    /// scaled about its centre and shifted, `x_mov = truth x_ref`.
+    fn turned_views(deg: f64, scale: f64) -> (imaging::Image, imaging::Image, Transform) {
+        let (dim, pad) = ((128, 128), 64);
+        let big = render(Scene::Buildings, (128 + 2 * pad, 128 + 2 * pad), 5).unwrap();
+        let (s, c) = deg.to_radians().sin_cos();
+        let centre = 63.5;
+        let truth = Transform::affine(scale * c, -scale * s, scale * s, scale * c, 6.0, -4.0)
+            .about_point(centre, centre);
+        let shift = Transform::translation(pad as f64, pad as f64);
+        let opts = WarpOptions::default();
+        let reference = warp(big.view(), &shift, dim, &opts).unwrap().image;
+        // moving(y) = reference(truth⁻¹ y)
+        let inverse = truth.inverse().unwrap();
+        let moving = warp(big.view(), &shift.compose(&inverse), dim, &opts)
+            .unwrap()
+            .image;
+        (reference, moving, truth)
     }
-    if o.residual > pc.max_residual && !cfg.allow_unconverged {
-        return Err(Error::NotConverged {
-            method: "phase",
-            detail: format!(
-                "weighted RMS local-shift residual {:.3} px exceeds {:.3} px: the model does not \
-                 explain the local shifts",
-                o.residual, pc.max_residual
-            ),
-        });
+
+    #[test]
+    fn a_turn_the_translation_correlation_misses_starts_from_fourier_mellin() {
+        let (r, m, truth) = turned_views(25.0, 1.15);
+        let model = Model::Similarity;
+        let mut cfg = crate::Config::new(crate::Method::Phase, model);
+        // the case this is about: the translation correlation finds no peak
+        assert!(coarse_estimate(r.view(), m.view(), model, Init::PhaseCorrelation, &cfg).is_none());
+        let start = initialise((r.view(), m.view()), (r.view(), m.view()), 0, model, &cfg).unwrap();
+        let off = truth
+            .inverse()
+            .map(|t| crate::motion::max_corner_displacement(&t.compose(&start), r.dim()))
+            .unwrap();
+        assert!(off < 2.0, "the fallback's start is {off} px off");
+        cfg.phase.init_fallback = None;
+        let start = initialise((r.view(), m.view()), (r.view(), m.view()), 0, model, &cfg).unwrap();
+        assert_eq!(start.matrix(), Transform::identity().matrix());
     }
-    // on the illumination-normalised images, at most one level down: a false fit is
-    // off by far more than a pixel there
-    let check_level = top.min(1);
-    let correlation = aligned_correlation(
-        pr.levels[check_level].view(),
-        pm.levels[check_level].view(),
-        &to_level(&h, check_level)?,
-    )?;
-    Ok((
-        crate::Registration {
-            transform: h,
-            iterations,
-            converged: o.converged,
-            residual: o.residual,
-            pixels_used: o.used,
-        },
-        correlation,
-    ))
 }
